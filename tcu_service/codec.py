@@ -1,0 +1,271 @@
+"""CAN codec: DBC encoding/decoding (cantools) with AUTOSAR E2E Profile 22 protection.
+
+The DBC (``dbc/hev_dct.dbc``, shipped as ``tcu_service.dbc``) is the single source of frame IDs,
+lengths, scales, ranges, cycle times and E2E DataIDLists. This module knows *no* signal names
+except the two E2E header signals ``CHECKSUM`` (bits 0|8) and ``COUNTER`` (bits 8|4) that every
+protected message carries (opendbc / VW MQB ``Getriebe_11`` layout).
+
+E2E Profile 22 on classic CAN is the Profile 2 algorithm (DESIGN §4.1): CRC8H2F (poly 0x2F,
+init/xor 0xFF) over bytes 1..7 followed by ``DataIDList[counter]``. The CRC itself comes from
+the ``autosar-e2e`` package (C implementation); the counter handling and the receive state
+machine are ours (``tcu_service.supervision``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import can
+import cantools
+from cantools.database.can import Database, Message
+from e2e.p02 import e2e_p02_check, e2e_p02_protect
+
+from tcu_service.dbc import dbc_path
+
+CHECKSUM_SIGNAL = "CHECKSUM"
+COUNTER_SIGNAL = "COUNTER"
+COUNTER_MODULO = 16
+E2E_ATTRIBUTE = "E2E_DataIDList"
+CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
+START_DELAY_ATTRIBUTE = "GenMsgStartDelayTime"
+E2E_SIGNALS = frozenset({CHECKSUM_SIGNAL, COUNTER_SIGNAL})
+
+
+class DbcError(ValueError):
+    """The DBC file is missing, malformed, or violates the project's CAN-matrix rules."""
+
+
+class EncodeRangeError(ValueError):
+    """A physical value is outside the DBC range of its signal (or a signal is missing/unknown)."""
+
+    def __init__(self, message: str, signal: str, value: object, detail: str) -> None:
+        super().__init__(f"{message}.{signal} = {value!r}: {detail}")
+        self.message = message
+        self.signal = signal
+        self.value = value
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """Range of one decoded signal (physical units), used for the receive-side range check."""
+
+    name: str
+    minimum: float
+    maximum: float
+    unit: str
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """What the codec needs to know about one DBC message."""
+
+    name: str
+    frame_id: int
+    length: int
+    senders: tuple[str, ...]
+    receivers: tuple[str, ...]
+    cycle_time_s: float
+    start_delay_s: float
+    data_id_list: bytes | None  # 16 bytes, or None for unprotected messages (PLANT_Truth)
+    signals: tuple[SignalSpec, ...]  # payload signals, E2E header excluded
+
+    @property
+    def protected(self) -> bool:
+        return self.data_id_list is not None
+
+
+def _attribute(message: Message, name: str) -> object | None:
+    dbc = message.dbc
+    if dbc is None or name not in dbc.attributes:
+        return None
+    return dbc.attributes[name].value
+
+
+def _message_spec(message: Message) -> MessageSpec:
+    cycle = _attribute(message, CYCLE_TIME_ATTRIBUTE)
+    if not isinstance(cycle, int) or cycle <= 0:
+        raise DbcError(
+            f"message {message.name}: {CYCLE_TIME_ATTRIBUTE} must be set explicitly (> 0 ms), "
+            f"got {cycle!r}"
+        )
+    delay = _attribute(message, START_DELAY_ATTRIBUTE)
+    names = {s.name for s in message.signals}
+    data_id_list: bytes | None = None
+    if E2E_SIGNALS <= names:
+        checksum = message.get_signal_by_name(CHECKSUM_SIGNAL)
+        counter = message.get_signal_by_name(COUNTER_SIGNAL)
+        if (checksum.start, checksum.length, counter.start, counter.length) != (0, 8, 8, 4):
+            raise DbcError(
+                f"message {message.name}: E2E layout must be CHECKSUM at 0|8 and COUNTER at 8|4"
+            )
+        raw = _attribute(message, E2E_ATTRIBUTE)
+        try:
+            data_id_list = bytes.fromhex(str(raw))
+        except ValueError as exc:
+            raise DbcError(f"message {message.name}: {E2E_ATTRIBUTE} is not hex: {raw!r}") from exc
+        if len(data_id_list) != 16:
+            raise DbcError(
+                f"message {message.name}: {E2E_ATTRIBUTE} must hold 16 bytes, got {len(data_id_list)}"
+            )
+    elif names & E2E_SIGNALS:
+        raise DbcError(f"message {message.name}: has only one of CHECKSUM/COUNTER")
+    signals = tuple(
+        SignalSpec(
+            s.name,
+            float(s.minimum) if s.minimum is not None else float("-inf"),
+            float(s.maximum) if s.maximum is not None else float("inf"),
+            s.unit or "",
+        )
+        for s in message.signals
+        if s.name not in E2E_SIGNALS
+    )
+    return MessageSpec(
+        name=message.name,
+        frame_id=message.frame_id,
+        length=message.length,
+        senders=tuple(message.senders),
+        receivers=tuple(sorted({r for s in message.signals for r in s.receivers})),
+        cycle_time_s=cycle / 1000.0,
+        start_delay_s=(delay if isinstance(delay, int) else 0) / 1000.0,
+        data_id_list=data_id_list,
+        signals=signals,
+    )
+
+
+def load_database(path: str | Path | None = None) -> Database:
+    """Load the DBC strictly (overlapping signals, bad lengths are errors)."""
+    path = Path(path) if path is not None else dbc_path()
+    if not path.is_file():
+        raise DbcError(f"DBC file not found: {path}")
+    try:
+        db = cantools.database.load_file(str(path), strict=True)
+    except Exception as exc:  # cantools raises several parser error types
+        raise DbcError(f"cannot load DBC {path}: {exc}") from exc
+    if not isinstance(db, Database):
+        raise DbcError(f"{path} is not a CAN database")
+    return db
+
+
+class CanCodec:
+    """Encode/decode the project's CAN matrix with E2E protection.
+
+    Parameters
+    ----------
+    db : cantools Database, optional
+        Defaults to the packaged ``hev_dct.dbc``.
+    """
+
+    def __init__(self, db: Database | None = None) -> None:
+        self.db = db if db is not None else load_database()
+        self._by_name: dict[str, tuple[Message, MessageSpec]] = {}
+        self._by_id: dict[int, tuple[Message, MessageSpec]] = {}
+        seen_lists: dict[bytes, str] = {}
+        for message in self.db.messages:
+            if message.is_extended_frame:
+                raise DbcError(f"message {message.name}: extended IDs are not used in this matrix")
+            spec = _message_spec(message)
+            if spec.data_id_list is not None:
+                other = seen_lists.setdefault(spec.data_id_list, spec.name)
+                if other != spec.name:
+                    raise DbcError(f"messages {other} and {spec.name} share an E2E DataIDList")
+            self._by_name[message.name] = (message, spec)
+            self._by_id[message.frame_id] = (message, spec)
+
+    # ------------------------------------------------------------------ lookup
+    def spec(self, name: str) -> MessageSpec:
+        try:
+            return self._by_name[name][1]
+        except KeyError:
+            raise KeyError(f"message {name!r} is not in the DBC; known: {sorted(self._by_name)}") from None
+
+    def spec_by_id(self, frame_id: int) -> MessageSpec | None:
+        entry = self._by_id.get(frame_id)
+        return entry[1] if entry else None
+
+    @property
+    def specs(self) -> tuple[MessageSpec, ...]:
+        return tuple(spec for _, spec in self._by_name.values())
+
+    def ids_sent_by(self, node: str) -> frozenset[int]:
+        return frozenset(s.frame_id for s in self.specs if node in s.senders)
+
+    def names_sent_by(self, node: str) -> tuple[str, ...]:
+        return tuple(s.name for s in self.specs if node in s.senders)
+
+    # ------------------------------------------------------------------ encode
+    def encode(self, name: str, values: Mapping[str, float], counter: int = 0) -> bytes:
+        """Encode physical ``values`` of message ``name``; E2E-protect it with ``counter``.
+
+        Raises
+        ------
+        EncodeRangeError
+            A value is outside its DBC ``[min|max]`` range, not finite, missing or unknown.
+        """
+        message, spec = self._by_name[name]
+        given = set(values)
+        expected = {s.name for s in spec.signals}
+        if given != expected:
+            missing, extra = sorted(expected - given), sorted(given - expected)
+            sig = (missing or extra)[0]
+            raise EncodeRangeError(
+                name, sig, values.get(sig), f"missing signals {missing}, unknown signals {extra}"
+            )
+        for s in spec.signals:
+            v = values[s.name]
+            if not (s.minimum <= v <= s.maximum):  # also rejects NaN
+                raise EncodeRangeError(
+                    name, s.name, v, f"outside DBC range [{s.minimum:g}, {s.maximum:g}] {s.unit}".rstrip()
+                )
+        full = dict(values)
+        if spec.protected:
+            full[CHECKSUM_SIGNAL] = 0
+            full[COUNTER_SIGNAL] = counter % COUNTER_MODULO
+        data = bytearray(message.encode(full, scaling=True, padding=False, strict=False))
+        if spec.data_id_list is not None:
+            e2e_p02_protect(data, spec.data_id_list, length=spec.length, increment_counter=False)
+        return bytes(data)
+
+    # ------------------------------------------------------------------ decode
+    def decode(self, frame_id: int, data: bytes) -> dict[str, float]:
+        """Decode a frame to physical values (no range or E2E check; see supervision)."""
+        message, _ = self._by_id[frame_id]
+        return message.decode(data, decode_choices=False, scaling=True)  # type: ignore[return-value]
+
+    def check_crc(self, spec: MessageSpec, data: bytes) -> bool:
+        """True if the E2E CRC of a frame of ``spec`` is correct (True for unprotected messages)."""
+        if spec.data_id_list is None:
+            return True
+        return bool(e2e_p02_check(data, spec.data_id_list, length=spec.length))
+
+    @staticmethod
+    def counter_of(data: bytes) -> int:
+        return data[1] & 0x0F
+
+
+class E2ETransmitter:
+    """TX side: builds ``can.Message`` frames with a per-message alive counter (0..15).
+
+    The counter advances once per frame of each message, so a receiver sees delta 1 per cycle.
+    """
+
+    def __init__(self, codec: CanCodec) -> None:
+        self.codec = codec
+        self._counters: dict[str, int] = {}
+
+    def frame(self, name: str, values: Mapping[str, float], timestamp_s: float = 0.0) -> can.Message:
+        spec = self.codec.spec(name)
+        counter = self._counters.get(name, 0)
+        data = self.codec.encode(name, values, counter)
+        self._counters[name] = (counter + 1) % COUNTER_MODULO
+        return can.Message(
+            arbitration_id=spec.frame_id,
+            data=data,
+            is_extended_id=False,
+            dlc=spec.length,
+            timestamp=timestamp_s,
+        )
+
+    def next_counter(self, name: str) -> int:
+        return self._counters.get(name, 0)

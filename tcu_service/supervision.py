@@ -1,0 +1,379 @@
+"""Receive supervision: per-frame E2E/length/range checks and the AUTOSAR E2E state machine.
+
+Pure and clock-free: every entry point takes the time ``t_s`` as an argument. Used by the TCU
+(for its sensor inputs) and by the plant emulator's virtual ECUs (for the TCU's commands).
+
+Per frame (``on_frame``):
+
+* unknown IDs, extended/remote/error frames are ignored and counted;
+* a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
+  frame we sent recently (``udp_multicast`` loops our own datagrams back, DESIGN §5);
+* length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
+  last CRC-valid counter (MaxDeltaCounter = 1): 1 → OK, 0 → REPEATED, >1 → WRONGSEQUENCE;
+* every decoded signal is range-checked against the DBC (cantools checks ranges only on encode).
+
+Only OK frames publish values (with their receive time); any other verdict leaves the last
+valid values untouched.
+
+Per message, the AUTOSAR E2E_SM (window 5; MinOk/MaxErr Init 2/1, Valid 3/1, Invalid 5/0) is fed
+one status per received frame and one NONEWDATA per supervision cycle (``tick``) in which no
+frame arrived. At 10 ms that gives INVALID on the 3rd consecutive missing or repeated frame
+and after 2 errors in 5, and VALID again after 5 clean frames (DESIGN §4.1).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Iterable, Mapping
+
+from tcu_service.codec import COUNTER_MODULO, CanCodec, MessageSpec
+
+
+class FrameVerdict(Enum):
+    """Outcome of checking one received frame."""
+
+    OK = "OK"
+    REPEATED = "REPEATED"  # counter delta 0
+    WRONG_SEQUENCE = "WRONGSEQUENCE"  # counter delta > MaxDeltaCounter
+    CRC_ERROR = "CRC_ERROR"
+    LENGTH_ERROR = "LENGTH_ERROR"
+    RANGE_ERROR = "RANGE_ERROR"
+    UNKNOWN_ID = "UNKNOWN_ID"  # not in our RX list (or extended/remote/error frame)
+    INTRUSION = "INTRUSION"  # one of our own TX IDs, sent by someone else
+    ECHO = "ECHO"  # our own frame looped back by the bus (udp_multicast)
+
+
+class E2EProfileStatus(Enum):
+    """Profile check status as seen by the state machine (AUTOSAR E2E_P_*)."""
+
+    OK = "OK"
+    REPEATED = "REPEATED"
+    WRONGSEQUENCE = "WRONGSEQUENCE"
+    ERROR = "ERROR"
+    NONEWDATA = "NONEWDATA"
+
+
+class SmState(Enum):
+    """AUTOSAR E2E_SM state of one message."""
+
+    NODATA = "NODATA"
+    INIT = "INIT"
+    VALID = "VALID"
+    INVALID = "INVALID"
+
+
+@dataclass(frozen=True)
+class E2ESmConfig:
+    """AUTOSAR E2E_SM configuration (DESIGN §4.1)."""
+
+    window_size: int = 5
+    min_ok_init: int = 2
+    max_err_init: int = 1
+    min_ok_valid: int = 3
+    max_err_valid: int = 1
+    min_ok_invalid: int = 5
+    max_err_invalid: int = 0
+    max_delta_counter: int = 1
+
+
+_VERDICT_TO_STATUS = {
+    FrameVerdict.OK: E2EProfileStatus.OK,
+    FrameVerdict.REPEATED: E2EProfileStatus.REPEATED,
+    FrameVerdict.WRONG_SEQUENCE: E2EProfileStatus.WRONGSEQUENCE,
+    FrameVerdict.CRC_ERROR: E2EProfileStatus.ERROR,
+    FrameVerdict.LENGTH_ERROR: E2EProfileStatus.ERROR,
+    FrameVerdict.RANGE_ERROR: E2EProfileStatus.ERROR,
+}
+
+
+class E2EStateMachine:
+    """AUTOSAR E2E_SM over a sliding window of profile statuses."""
+
+    def __init__(self, config: E2ESmConfig) -> None:
+        self.config = config
+        self.state = SmState.NODATA
+        self._window: deque[E2EProfileStatus] = deque(maxlen=config.window_size)
+
+    def reset(self) -> None:
+        self.state = SmState.NODATA
+        self._window.clear()
+
+    def check(self, status: E2EProfileStatus) -> SmState:
+        c = self.config
+        if self.state is SmState.NODATA:
+            if status in (E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA):
+                return self.state
+            self.state = SmState.INIT
+        self._window.append(status)
+        ok = sum(1 for s in self._window if s is E2EProfileStatus.OK)
+        err = sum(1 for s in self._window if s is E2EProfileStatus.ERROR)
+        if self.state is SmState.INIT:
+            if err <= c.max_err_init and ok >= c.min_ok_init:
+                self.state = SmState.VALID
+            elif err > c.max_err_init:
+                self.state = SmState.INVALID
+        elif self.state is SmState.VALID:
+            if not (err <= c.max_err_valid and ok >= c.min_ok_valid):
+                self.state = SmState.INVALID
+        elif self.state is SmState.INVALID:
+            if err <= c.max_err_invalid and ok >= c.min_ok_invalid:
+                self.state = SmState.VALID
+        return self.state
+
+
+@dataclass
+class MessageRxState:
+    """Supervision state of one RX message (mutable; read it through ``MessageStatus``)."""
+
+    spec: MessageSpec
+    sm: E2EStateMachine
+    values: Mapping[str, float] | None = None
+    rx_time_s: float | None = None  # receive time of the last OK frame (its values)
+    last_counter: int | None = None  # last counter of a CRC-valid frame
+    frames_since_tick: int = 0
+    valid_since_s: float | None = None
+    last_valid_time_s: float | None = None  # last tick/frame time at which the SM was VALID
+    ever_valid: bool = False
+    last_error: FrameVerdict | None = None
+    counts: dict[FrameVerdict, int] = field(default_factory=dict)
+    missing_cycles: int = 0
+    invalid_events: int = 0
+
+
+@dataclass(frozen=True)
+class MessageStatus:
+    """Immutable snapshot of one RX message for the consumer."""
+
+    name: str
+    state: SmState
+    values: Mapping[str, float] | None
+    rx_time_s: float | None
+    last_valid_time_s: float | None
+    ever_valid: bool
+    last_error: FrameVerdict | None
+
+    @property
+    def valid(self) -> bool:
+        return self.state is SmState.VALID and self.values is not None
+
+    def invalid_for_s(self, t_s: float) -> float:
+        """While not VALID: time since the last good frame was received (∞ if none ever was).
+
+        Measured from the last good frame, not from the VALID→INVALID transition, so the TCU's
+        100 ms rule (DESIGN §4.2) reacts 100 ms after the last value it could use."""
+        if self.valid:
+            return 0.0
+        if self.rx_time_s is None:
+            return float("inf")
+        return t_s - self.rx_time_s
+
+
+@dataclass(frozen=True)
+class RxCounters:
+    """Counters the status frame and the reports need."""
+
+    e2e_errors: int  # CRC, length and range failures
+    sequence_errors: int  # WRONGSEQUENCE and REPEATED frames
+    unknown_frames: int
+    intrusions: int
+    echoes: int
+    timeouts: int  # transitions into INVALID caused by missing frames
+    invalid_events: int  # all transitions into INVALID
+
+
+class RxSupervisor:
+    """Checks every received frame and keeps one E2E state machine per RX message.
+
+    Parameters
+    ----------
+    codec : CanCodec
+    rx_messages : names of the messages this node consumes.
+    own_tx_ids : frame IDs this node sends; seeing them from the bus is an intrusion.
+    config : E2E_SM configuration.
+    echo_memory : how many recently sent frames per own ID are remembered as echoes.
+    """
+
+    def __init__(
+        self,
+        codec: CanCodec,
+        rx_messages: Iterable[str],
+        own_tx_ids: Iterable[int] = (),
+        config: E2ESmConfig | None = None,
+        echo_memory: int = 4,
+    ) -> None:
+        self.codec = codec
+        self.config = config or E2ESmConfig()
+        self._rx: dict[int, MessageRxState] = {}
+        for name in rx_messages:
+            spec = codec.spec(name)
+            self._rx[spec.frame_id] = MessageRxState(spec=spec, sm=E2EStateMachine(self.config))
+        self._by_name = {s.spec.name: s for s in self._rx.values()}
+        self.own_tx_ids = frozenset(own_tx_ids)
+        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
+        self._e2e_errors = 0
+        self._sequence_errors = 0
+        self._unknown = 0
+        self._intrusions = 0
+        self._echo_count = 0
+        self._timeouts = 0
+        self._invalid_events = 0
+        self.last_intrusion_time_s: float | None = None
+        self.last_intrusion_id: int | None = None
+
+    # ------------------------------------------------------------------ TX echo memory
+    def note_sent(self, frame_id: int, data: bytes) -> None:
+        """Remember a frame this node sent, so its loop-back echo is not taken for an intrusion."""
+        memory = self._echoes.get(frame_id)
+        if memory is not None:
+            memory.append(bytes(data))
+
+    # ------------------------------------------------------------------ per frame
+    def on_frame(
+        self,
+        frame_id: int,
+        data: bytes | bytearray,
+        t_s: float,
+        *,
+        dlc: int | None = None,
+        is_extended: bool = False,
+        is_remote: bool = False,
+        is_error: bool = False,
+    ) -> FrameVerdict:
+        """Check one received frame at time ``t_s``; never raises on any payload."""
+        if is_error or is_remote or is_extended:
+            self._unknown += 1
+            return FrameVerdict.UNKNOWN_ID
+        if frame_id in self.own_tx_ids:
+            memory = self._echoes[frame_id]
+            if bytes(data) in memory:
+                self._echo_count += 1
+                return FrameVerdict.ECHO
+            self._intrusions += 1
+            self.last_intrusion_time_s = t_s
+            self.last_intrusion_id = frame_id
+            return FrameVerdict.INTRUSION
+        rx = self._rx.get(frame_id)
+        if rx is None:
+            self._unknown += 1
+            return FrameVerdict.UNKNOWN_ID
+        verdict, values = self._check(rx, bytes(data), dlc)
+        rx.counts[verdict] = rx.counts.get(verdict, 0) + 1
+        if verdict is FrameVerdict.OK:
+            rx.values = values
+            rx.rx_time_s = t_s
+        else:
+            rx.last_error = verdict
+            if verdict in (FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR):
+                self._e2e_errors += 1
+            else:
+                self._sequence_errors += 1
+        rx.frames_since_tick += 1
+        self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
+        return verdict
+
+    def on_message(self, msg: "object", t_s: float) -> FrameVerdict:
+        """Convenience wrapper for a ``can.Message``."""
+        return self.on_frame(
+            msg.arbitration_id,  # type: ignore[attr-defined]
+            msg.data,  # type: ignore[attr-defined]
+            t_s,
+            dlc=msg.dlc,  # type: ignore[attr-defined]
+            is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
+            is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
+            is_error=msg.is_error_frame,  # type: ignore[attr-defined]
+        )
+
+    def _check(
+        self, rx: MessageRxState, data: bytes, dlc: int | None
+    ) -> tuple[FrameVerdict, dict[str, float] | None]:
+        spec = rx.spec
+        if len(data) != spec.length or (dlc is not None and dlc != spec.length):
+            return FrameVerdict.LENGTH_ERROR, None
+        if not self.codec.check_crc(spec, data):
+            return FrameVerdict.CRC_ERROR, None
+        if spec.protected:
+            counter = data[1] & 0x0F
+            previous = rx.last_counter
+            rx.last_counter = counter
+            if previous is not None:
+                delta = (counter - previous) % COUNTER_MODULO
+                if delta == 0:
+                    return FrameVerdict.REPEATED, None
+                if delta > self.config.max_delta_counter:
+                    return FrameVerdict.WRONG_SEQUENCE, None
+        try:
+            values = self.codec.decode(spec.frame_id, data)
+        except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
+            return FrameVerdict.RANGE_ERROR, None
+        for s in spec.signals:
+            v = values[s.name]
+            if not (s.minimum <= v <= s.maximum):
+                return FrameVerdict.RANGE_ERROR, None
+        return FrameVerdict.OK, values
+
+    def _feed(self, rx: MessageRxState, status: E2EProfileStatus, t_s: float) -> None:
+        before = rx.sm.state
+        after = rx.sm.check(status)
+        if after is SmState.VALID:
+            if before is not SmState.VALID:
+                rx.valid_since_s = t_s
+            if rx.values is not None:
+                rx.ever_valid = True
+                rx.last_valid_time_s = t_s
+        elif before is SmState.VALID or (before is SmState.INIT and after is SmState.INVALID):
+            rx.valid_since_s = None
+            rx.invalid_events += 1
+            self._invalid_events += 1
+            if status is E2EProfileStatus.NONEWDATA:
+                self._timeouts += 1
+
+    # ------------------------------------------------------------------ per cycle
+    def tick(self, t_s: float) -> None:
+        """End of a supervision cycle at ``t_s``: a message with no frame since the last tick
+        gets a NONEWDATA check (this is how a missing frame reaches the state machine)."""
+        for rx in self._rx.values():
+            if rx.frames_since_tick == 0:
+                rx.missing_cycles += 1
+                self._feed(rx, E2EProfileStatus.NONEWDATA, t_s)
+            elif rx.sm.state is SmState.VALID and rx.values is not None:
+                rx.last_valid_time_s = t_s
+            rx.frames_since_tick = 0
+
+    # ------------------------------------------------------------------ read side
+    def status(self, name: str) -> MessageStatus:
+        rx = self._by_name[name]
+        return MessageStatus(
+            name=name,
+            state=rx.sm.state,
+            values=rx.values,
+            rx_time_s=rx.rx_time_s,
+            last_valid_time_s=rx.last_valid_time_s,
+            ever_valid=rx.ever_valid,
+            last_error=rx.last_error,
+        )
+
+    def statuses(self) -> dict[str, MessageStatus]:
+        return {name: self.status(name) for name in self._by_name}
+
+    def frame_counts(self, name: str) -> dict[FrameVerdict, int]:
+        return dict(self._by_name[name].counts)
+
+    @property
+    def rx_names(self) -> tuple[str, ...]:
+        return tuple(self._by_name)
+
+    def all_valid(self) -> bool:
+        return all(rx.sm.state is SmState.VALID and rx.values is not None for rx in self._rx.values())
+
+    def counters(self) -> RxCounters:
+        return RxCounters(
+            e2e_errors=self._e2e_errors,
+            sequence_errors=self._sequence_errors,
+            unknown_frames=self._unknown,
+            intrusions=self._intrusions,
+            echoes=self._echo_count,
+            timeouts=self._timeouts,
+            invalid_events=self._invalid_events,
+        )

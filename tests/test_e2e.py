@@ -1,0 +1,81 @@
+"""AUTOSAR E2E Profile 22 known answers (DESIGN §4.1), codec round trips and encode errors."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from e2e.crc import calculate_crc8_h2f
+from e2e.p02 import e2e_p02_protect
+
+from tcu_service.codec import CanCodec, E2ETransmitter, EncodeRangeError
+
+
+def _p2_crc(data: bytes, data_id_list: bytes) -> int:
+    buf = bytearray(data)
+    e2e_p02_protect(buf, data_id_list, length=len(buf), increment_counter=False)
+    return buf[0]
+
+
+def test_crc8h2f_check_value() -> None:
+    assert calculate_crc8_h2f(b"123456789") == 0xDF
+
+
+@pytest.mark.parametrize(
+    ("data", "data_id_list", "expected"),
+    [
+        (bytes([0, 1, 0, 0, 0, 0, 0, 0]), bytes(16), 0x45),
+        (bytes([0, 2, 2, 3, 4, 5, 6, 7]), bytes(range(16)), 0xBC),
+        (bytes([0, 1, 0, 0, 0, 0, 0, 0]), bytes(range(1, 17)), 0x1B),
+    ],
+)
+def test_profile2_known_answers(data: bytes, data_id_list: bytes, expected: int) -> None:
+    assert _p2_crc(data, data_id_list) == expected
+
+
+def test_profile2_is_crc_over_payload_then_data_id() -> None:
+    """Independent check of the algorithm: CRC8H2F(bytes 1..7 + DataIDList[counter])."""
+    ids = bytes(range(0x40, 0x50))
+    for counter in range(16):
+        data = bytes([0, counter, 9, 8, 7, 6, 5, 4])
+        assert _p2_crc(data, ids) == calculate_crc8_h2f(data[1:] + bytes([ids[counter]]))
+
+
+def test_round_trip_every_message(codec: CanCodec, nominal_values) -> None:
+    tx = E2ETransmitter(codec)
+    for spec in codec.specs:
+        for counter in range(17):
+            msg = tx.frame(spec.name, nominal_values[spec.name])
+            assert msg.arbitration_id == spec.frame_id and msg.dlc == 8
+            assert codec.check_crc(spec, msg.data)
+            if spec.protected:
+                assert codec.counter_of(msg.data) == counter % 16
+            decoded = codec.decode(spec.frame_id, msg.data)
+            for key, value in nominal_values[spec.name].items():
+                assert decoded[key] == pytest.approx(value)
+
+
+def test_encode_out_of_range_names_message_signal_value(codec: CanCodec, nominal_values) -> None:
+    values = dict(nominal_values["ESC_WheelSpeeds"], WheelSpeedRR=251.0)
+    with pytest.raises(EncodeRangeError, match=r"ESC_WheelSpeeds\.WheelSpeedRR = 251\.0.*\[0, 250\]"):
+        codec.encode("ESC_WheelSpeeds", values)
+    with pytest.raises(EncodeRangeError, match="missing signals"):
+        codec.encode("ESC_WheelSpeeds", {"WheelSpeedFL": 1.0})
+    with pytest.raises(EncodeRangeError, match="nan"):
+        codec.encode("ESC_WheelSpeeds", dict(values, WheelSpeedRR=float("nan")))
+
+
+def test_counter_advances_per_message(codec: CanCodec, nominal_values) -> None:
+    tx = E2ETransmitter(codec)
+    counters = [codec.counter_of(tx.frame("EMS_Engine", nominal_values["EMS_Engine"]).data) for _ in range(20)]
+    assert counters == [i % 16 for i in range(20)]
+    assert codec.counter_of(tx.frame("MCU_Motor", nominal_values["MCU_Motor"]).data) == 0
+
+
+def test_data_id_lists_protect_against_masquerading(codec: CanCodec, nominal_values) -> None:
+    """A frame of one message does not pass the CRC of another (distinct DataIDLists)."""
+    tx = E2ETransmitter(codec)
+    protected = [s for s in codec.specs if s.protected]
+    for a, b in itertools.permutations(protected, 2):
+        frame = tx.frame(a.name, nominal_values[a.name])
+        assert not codec.check_crc(b, frame.data) or a.data_id_list[codec.counter_of(frame.data)] == b.data_id_list[codec.counter_of(frame.data)]
