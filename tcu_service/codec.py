@@ -72,6 +72,13 @@ class MessageSpec:
     signals: tuple[SignalSpec, ...]  # payload signals, E2E header excluded
 
     @property
+    def signal_names(self) -> frozenset[str]:
+        return self._signal_names
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_signal_names", frozenset(s.name for s in self.signals))
+
+    @property
     def protected(self) -> bool:
         return self.data_id_list is not None
 
@@ -204,9 +211,9 @@ class CanCodec:
             A value is outside its DBC ``[min|max]`` range, not finite, missing or unknown.
         """
         message, spec = self._by_name[name]
-        given = set(values)
-        expected = {s.name for s in spec.signals}
-        if given != expected:
+        expected = spec.signal_names
+        if values.keys() != expected:
+            given = set(values)
             missing, extra = sorted(expected - given), sorted(given - expected)
             sig = (missing or extra)[0]
             raise EncodeRangeError(
