@@ -1,0 +1,60 @@
+"""Inertia-phase feed-forward: inversion of the nominal rigid-body model (seed §3.2 FF).
+
+With the off-going clutch open, from the bodies of DESIGN §2.1 and the references of
+:mod:`tcu_service.control.reference`::
+
+    ω̇_w  = (T_o,ref − T_load)/J_v                          vehicle
+    ω̇_o  = ω̇_w + T̈_o,ref/k_o                               shaft twist follows T_o (θ ≈ T_o/k_o)
+    T_c,on = (T_o,ref + J_t ω̇_o)/i_on                        transmission (≈ T_o/i_on quasi-static)
+    T_in   = T_c,on + J_in (ω̇_s,ref + i_on ω̇_o)              power-source side (ω̇_in = ω̇_s + i_on ω̇_o)
+
+Both terms are multiplied by ``(1 − ff_error)`` (the seed's 30 % case is ``ff_error = 0.3``: the
+feed-forward is 70 % of the nominal).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tcu_service.control.model import DrivelineParams
+from tcu_service.control.reference import ReferenceSample
+
+__all__ = ["FeedForward"]
+
+
+@dataclass(frozen=True)
+class FeedForward:
+    """Nominal-model feed-forward.
+
+    Parameters
+    ----------
+    params : DrivelineParams
+        Nominal parameters of the shift.
+    ff_error : float
+        Relative feed-forward error; the output is scaled by ``1 − ff_error``.
+    """
+
+    params: DrivelineParams
+    ff_error: float = 0.0
+
+    def torques(self, ref: ReferenceSample, road_load_nm: float = 0.0) -> tuple[float, float]:
+        """Feed-forward ``(T_in, T_c,on)`` in N·m for the reference sample.
+
+        Parameters
+        ----------
+        ref : ReferenceSample
+        road_load_nm : float
+            Road-load estimate at the wheels (N·m).
+
+        Returns
+        -------
+        tuple[float, float]
+            ``(T_in, T_c,on)``, already scaled by ``1 − ff_error``.
+        """
+        p = self.params
+        w_w_dot = (ref.output_torque_nm - road_load_nm) / p.j_v
+        w_o_dot = w_w_dot + ref.output_torque_accel_nm_s2 / p.k_o
+        t_c = (ref.output_torque_nm + p.j_t * w_o_dot) / p.i_on
+        t_in = t_c + p.j_in * (ref.slip_rate_rad_s2 + p.i_on * w_o_dot)
+        scale = 1.0 - self.ff_error
+        return scale * t_in, scale * t_c

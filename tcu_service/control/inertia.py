@@ -1,0 +1,213 @@
+"""Inertia-phase controller: references + feed-forward + H∞ (or PD) feedback, every 10 ms.
+
+The TCU core calls :meth:`InertiaPhaseControl.start` once when the off-going clutch has released
+(end of the torque phase) and :meth:`InertiaPhaseControl.step` every sample until ``done``. It then
+converts the input-torque command to a motor request (``T_m = T_in − T_e,actual``) and the clutch
+torque to a position with :class:`tcu_service.control.clutchmap.ClutchMap`. Time is an argument.
+
+Feedback convention: ``u = u_ff + K (r − y)``, ``y = (ω_s, T̂_o)``, ``u = (T_in, T_c,on)``;
+``K`` is :attr:`tcu_service.control.design.InertiaDesign.K` (negative feedback) or the decentralised
+PD of :mod:`tcu_service.control.pd`. Commands are saturated per step to
+``T_in ∈ [input_torque_min, input_torque_max]``, ``T_c,on ∈ [0, clutch_capacity]`` with anti-windup.
+
+End of the phase (``done``): slip (signed; it falls from positive values) below
+``lockup_slip_rad_s`` (10 rpm) **and** either the slip rate, estimated by a filtered backward
+difference, below ``lockup_slip_rate_rad_s2`` in magnitude (150 rad/s² ≈ 33 N·m of inertia torque
+at the input, i.e. "slip acceleration ≈ 0") or the reference has ended (``τ ≥ duration``) or the
+slip has crossed zero (the real clutch has stuck already); or a
+time-out ``timeout_s`` (0.25 s) after the end of the reference, flagged ``timed_out`` — the core
+decides what to do then (e.g. clamp anyway or abort the shift).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from tcu_service.calibration import Calibration
+from tcu_service.control.design import design_inertia_controller
+from tcu_service.control.feedforward import FeedForward
+from tcu_service.control.model import DrivelineParams, validate_gear_pair
+from tcu_service.control.pd import DecentralisedPD, default_pd_gains
+from tcu_service.control.reference import InertiaReference
+from tcu_service.control.runtime import DiscreteController
+
+__all__ = ["InertiaCommand", "InertiaPhaseControl", "LOCKUP_SLIP_RAD_S"]
+
+LOCKUP_SLIP_RAD_S = 10.0 * 2.0 * math.pi / 60.0
+
+
+@dataclass(frozen=True)
+class InertiaCommand:
+    """Output of one inertia-phase step (SI).
+
+    Attributes
+    ----------
+    input_torque_nm : float
+        Total input torque ``T_in = T_e + T_m`` wanted at the transmission input (N·m).
+    oncoming_clutch_torque_nm : float
+        On-coming clutch torque (N·m, 0 … capacity).
+    slip_ref_rad_s : float
+        Slip reference (rad/s).
+    output_torque_ref_nm : float
+        Output-torque reference (N·m).
+    done : bool
+        Lock-up condition met (or time-out, see ``timed_out``).
+    timed_out : bool
+        ``done`` because of the time-out, not the lock-up condition.
+    """
+
+    input_torque_nm: float
+    oncoming_clutch_torque_nm: float
+    slip_ref_rad_s: float
+    output_torque_ref_nm: float
+    done: bool
+    timed_out: bool = False
+
+
+class InertiaPhaseControl:
+    """Composite inertia-phase controller for one upshift.
+
+    Parameters
+    ----------
+    cal : Calibration
+    from_gear, to_gear : int
+        Upshift ``n → n+1``.
+    kind : {"hinf", "pd"}
+        Feedback law.
+    ff_error : float
+        Feed-forward scaled by ``1 − ff_error``.
+    ts_s : float
+        Sample time (s).
+    duration_s : float
+        Desired inertia-phase duration (s).
+    torque_rise_fraction : float
+        Relative output-torque rise of the reference at mid-phase.
+    lockup_slip_rad_s, lockup_slip_rate_rad_s2, timeout_s : float
+        End-of-phase thresholds (see module docstring).
+    ff_preview_s : float, optional
+        The feed-forward uses the references this far ahead (default ``1.5 Ts``: one sample of CAN
+        delay plus half the zero-order hold), so it arrives at the driveline in time.
+    """
+
+    def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
+                 kind: Literal["hinf", "pd"] = "hinf", ff_error: float = 0.0, ts_s: float = 0.01,
+                 duration_s: float = 0.40, torque_rise_fraction: float = 0.15,
+                 lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S, lockup_slip_rate_rad_s2: float = 150.0,
+                 timeout_s: float = 0.25, ff_preview_s: float | None = None) -> None:
+        validate_gear_pair(from_gear, to_gear)
+        if kind not in ("hinf", "pd"):
+            raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
+        if not duration_s > 0:
+            raise ValueError(f"duration_s must be > 0, got {duration_s}")
+        self.cal = cal
+        self.kind = kind
+        self.ts_s = float(ts_s)
+        self.duration_s = float(duration_s)
+        self.torque_rise_fraction = float(torque_rise_fraction)
+        self.lockup_slip_rad_s = float(lockup_slip_rad_s)
+        self.lockup_slip_rate_rad_s2 = float(lockup_slip_rate_rad_s2)
+        self.timeout_s = float(timeout_s)
+        self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
+        self.params = DrivelineParams.from_calibration(cal, from_gear, to_gear)
+        self.ff = FeedForward(self.params, ff_error)
+        if kind == "hinf":
+            self.design = design_inertia_controller(cal, from_gear, to_gear, self.ts_s)
+            self.fb: DiscreteController | DecentralisedPD = DiscreteController(
+                self.design.K, antiwindup_gain=self.design.antiwindup_gain)
+        else:
+            self.design = None
+            self.fb = DecentralisedPD(default_pd_gains(self.params), self.ts_s)
+        self.reference: InertiaReference | None = None
+        self.t0 = 0.0
+        self.road_load_nm = 0.0
+        self._slip_prev = 0.0
+        self._t_prev = 0.0
+        self._slip_rate = 0.0
+        self._lower = np.zeros(2)
+        self._upper = np.zeros(2)
+        self._done = False
+
+    def start(self, t_s: float, slip_rad_s: float, output_torque_nm: float, input_torque_nm: float,
+              oncoming_clutch_torque_nm: float, road_load_nm: float = 0.0) -> None:
+        """Begin the inertia phase (bumpless: the first command equals the given torques).
+
+        Exact when the first :meth:`step` is at the same ``t_s`` with the same measurements (the
+        TCU core calls ``start`` then ``step`` in the same cycle); otherwise the bump is the change
+        of feed-forward and error over the gap.
+
+        Parameters
+        ----------
+        t_s : float
+            Time now (s).
+        slip_rad_s : float
+            On-coming clutch slip now (rad/s).
+        output_torque_nm : float
+            Output-torque estimate now (N·m); the reference starts (and ends) here.
+        input_torque_nm, oncoming_clutch_torque_nm : float
+            Torques currently commanded (N·m).
+        road_load_nm : float
+            Road-load estimate at the wheels (N·m), used by the feed-forward.
+        """
+        self.t0 = float(t_s)
+        self.road_load_nm = float(road_load_nm)
+        self.reference = InertiaReference(slip_rad_s, output_torque_nm, self.duration_s, self.torque_rise_fraction)
+        r = self.reference.sample(0.0)
+        uff = np.array(self.ff.torques(self.reference.sample(self.ff_preview_s), self.road_load_nm))
+        e0 = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_nm])
+        self.fb.reset(np.array([input_torque_nm, oncoming_clutch_torque_nm]) - uff, e0)
+        self._slip_prev = float(slip_rad_s)
+        self._t_prev = float(t_s)
+        self._slip_rate = 0.0
+        self._done = False
+
+    def step(self, t_s: float, slip_rad_s: float, output_torque_est_nm: float,
+             input_torque_max_nm: float, input_torque_min_nm: float,
+             clutch_capacity_nm: float) -> InertiaCommand:
+        """One control sample.
+
+        Parameters
+        ----------
+        t_s : float
+            Time now (s).
+        slip_rad_s : float
+            Measured on-coming clutch slip ``ω_in − i_on ω_o`` (rad/s).
+        output_torque_est_nm : float
+            Observer output-torque estimate (N·m).
+        input_torque_max_nm, input_torque_min_nm : float
+            Achievable input-torque range this sample (N·m), e.g. ``T_e ± motor limit``.
+        clutch_capacity_nm : float
+            Clutch torque upper limit (N·m).
+
+        Returns
+        -------
+        InertiaCommand
+        """
+        if self.reference is None:
+            raise RuntimeError("InertiaPhaseControl.step() before start()")
+        tau = t_s - self.t0
+        r = self.reference.sample(tau)
+        # feed-forward previews the reference by the transport delay + half a hold interval
+        uff = np.array(self.ff.torques(self.reference.sample(tau + self.ff_preview_s), self.road_load_nm))
+        e = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_est_nm])
+        self._lower[0] = input_torque_min_nm
+        self._lower[1] = 0.0
+        self._upper[0] = input_torque_max_nm
+        self._upper[1] = max(0.0, clutch_capacity_nm)
+        u = self.fb.step(e, self._lower, self._upper, uff)
+        dt = t_s - self._t_prev
+        if dt > 0:
+            raw = (slip_rad_s - self._slip_prev) / dt
+            self._slip_rate = 0.5 * self._slip_rate + 0.5 * raw if tau > dt else raw
+        self._slip_prev = float(slip_rad_s)
+        self._t_prev = float(t_s)
+        locked = slip_rad_s < self.lockup_slip_rad_s and (
+            abs(self._slip_rate) < self.lockup_slip_rate_rad_s2 or tau >= self.duration_s
+            or slip_rad_s <= 0.0)
+        timed_out = (not locked) and tau >= self.duration_s + self.timeout_s
+        self._done = locked or timed_out
+        return InertiaCommand(float(u[0]), float(u[1]), r.slip_rad_s, r.output_torque_nm,
+                              self._done, timed_out)

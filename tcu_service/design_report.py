@@ -1,0 +1,194 @@
+"""``tcu-service design``: the inertia-phase loop-shaping design report (DESIGN §6.4).
+
+Usage::
+
+    tcu-service design [--shift 1-2|2-3|3-4|4-5|5-6] [--json FILE] [--plot FILE]
+
+Prints a short summary (γ_min, γ, ε, worst-corner spectral radius, crossover per loop); ``--json``
+writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``plant``/``W1``/``Ks``/
+``controller`` as ``{A, B, C, D}`` nested lists, ``feedback``, the 81-corner stability report and the
+crossovers); ``--plot`` writes singular values of ``G``, ``G_s`` and the loop gain ``G K`` and the
+closed-loop step responses of both channels (matplotlib, Agg). Exit 0 on success, 2 on bad usage.
+
+The lead wires :func:`add_arguments` / :func:`run` in as the ``design`` subcommand of the
+``tcu-service`` console script; :func:`main` is a standalone entry point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from typing import Any
+
+import control
+import numpy as np
+
+from tcu_service.calibration import NOMINAL, Calibration
+from tcu_service.control.design import InertiaDesign, crossover_frequencies, design_inertia_controller
+
+__all__ = ["add_arguments", "run", "main", "design_to_json", "parse_shift"]
+
+SHIFT_CHOICES = ("1-2", "2-3", "3-4", "4-5", "5-6")
+
+
+def parse_shift(text: str) -> tuple[int, int]:
+    """``"1-2"`` → ``(1, 2)``; raises ``argparse.ArgumentTypeError`` for anything else."""
+    m = re.fullmatch(r"\s*([1-6])\s*-\s*([1-6])\s*", text or "")
+    if not m or int(m.group(2)) != int(m.group(1)) + 1:
+        raise argparse.ArgumentTypeError(
+            f"invalid shift {text!r}: expected an upshift n-(n+1), one of {', '.join(SHIFT_CHOICES)}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``design`` options to ``parser``."""
+    parser.add_argument("--shift", type=parse_shift, default=(1, 2), metavar="N-M",
+                        help=f"upshift to design ({'|'.join(SHIFT_CHOICES)}; default 1-2)")
+    parser.add_argument("--json", dest="json_file", metavar="FILE", help="write design.json here")
+    parser.add_argument("--plot", dest="plot_file", metavar="FILE", help="write the design plot (PNG/PDF/SVG) here")
+    parser.add_argument("--ts", type=float, default=0.01, help=argparse.SUPPRESS)
+
+
+def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
+    return {k: np.atleast_2d(np.asarray(getattr(sys_, k), dtype=float)).tolist() for k in ("A", "B", "C", "D")}
+
+
+def design_to_json(design: InertiaDesign) -> dict[str, Any]:
+    """The DESIGN §6.4 ``design.json`` object for a design."""
+    cross = crossover_frequencies(design)
+    worst = design.worst_corner
+    return {
+        "shift": f"{design.from_gear}-{design.to_gear}",
+        "Ts": design.ts_s,
+        "gamma_min": design.gamma_min,
+        "gamma": design.gamma,
+        "epsilon_max": design.epsilon_max,
+        "plant": _ss_dict(design.plant),
+        "plant_description": "sampled (ZOH) design plant incl. one sample of input delay; "
+                             "inputs (T_in, T_c2) N·m, outputs (slip_rad_s, T_o N·m)",
+        "W1": _ss_dict(design.W1),
+        "Ks": _ss_dict(design.Ks),
+        "Ks_feedback": "positive",
+        "controller": _ss_dict(design.K),
+        "feedback": design.feedback,
+        "feedback_description": "u = K (r - y); y = (slip, T_o), u = (T_in, T_c2); K = -W1 Ks",
+        "nominal_spectral_radius": design.nominal_spectral_radius,
+        "stability": {
+            "perturbation": "±30 % on J_in, J_t, J_v, k_o (factors 0.7, 1.0, 1.3)",
+            "corners": [
+                {"J_in": c.j_in, "J_t": c.j_t, "J_v": c.j_v, "k_o": c.k_o,
+                 "spectral_radius": c.spectral_radius, "stable": c.stable}
+                for c in design.corners
+            ],
+            "n_corners": len(design.corners),
+            "all_stable": all(c.stable for c in design.corners),
+            "worst_spectral_radius": worst.spectral_radius,
+            "worst_corner": {"J_in": worst.j_in, "J_t": worst.j_t, "J_v": worst.j_v, "k_o": worst.k_o},
+        },
+        "crossovers_rad_s": cross,
+    }
+
+
+def _plot(design: InertiaDesign, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tcu_service.control.model import control_model
+
+    ts = design.ts_s
+    w = np.logspace(-1, np.log10(np.pi / ts * 0.999), 600)
+
+    def sv(sys_, dt):
+        out = []
+        for x in w:
+            s = np.exp(1j * x * dt) if dt else 1j * x
+            M = np.atleast_2d(sys_(s))
+            out.append(np.linalg.svd(M, compute_uv=False))
+        return 20 * np.log10(np.array(out))
+
+    Gc = control_model(design.params).G
+    Gn = control.ss(Gc.A, Gc.B, np.diag([1.0 / 134.0, 1.0 / 1000.0]) @ Gc.C, 0 * Gc.D)
+    fig, axs = plt.subplots(2, 2, figsize=(12, 8))
+    ax = axs[0, 0]
+    ax.semilogx(w, sv(Gn, None), "k:", label="G (outputs /134 rad/s, /1000 N·m)")
+    ax.semilogx(w, sv(design.shaped_plant, ts), "b--", label="G_s = G W1")
+    ax.semilogx(w, sv(design.plant * design.K, ts), "r-", label="loop gain G K")
+    ax.axhline(0, color="gray", lw=0.5)
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    ax.legend(uniq.values(), uniq.keys(), fontsize=8)
+    ax.set_xlabel("ω (rad/s)")
+    ax.set_ylabel("singular values (dB)")
+    ax.set_title(f"{design.from_gear}→{design.to_gear}: γ_min={design.gamma_min:.3f}, γ={design.gamma:.3f}, "
+                 f"ε={design.epsilon_max:.3f}")
+    ax = axs[0, 1]
+    rho = [c.spectral_radius for c in design.corners]
+    ax.plot(range(len(rho)), rho, "o", ms=3)
+    ax.axhline(1.0, color="r")
+    ax.set_xlabel("corner #")
+    ax.set_ylabel("closed-loop spectral radius")
+    ax.set_title(f"81 corners ±30 % J_in, J_t, J_v, k_o (worst {max(rho):.4f})")
+    T = control.feedback(design.plant * design.K, np.eye(2))
+    t = np.arange(0, 1.0, ts)
+    resp = control.step_response(T, T=t)
+    y = np.asarray(resp.outputs)
+    names = ["slip ω_s", "output torque T_o"]
+    for j in range(2):
+        ax = axs[1, j]
+        for i in range(2):
+            ax.step(t, y[i, j, :], where="post", label=f"{names[i]}")
+        ax.set_title(f"closed-loop step in the {names[j]} reference")
+        ax.set_xlabel("t (s)")
+        ax.legend(fontsize=8)
+        ax.grid(True, lw=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace, cal: Calibration = NOMINAL) -> int:
+    """Run the design report for parsed ``args``; returns the exit code."""
+    from_gear, to_gear = args.shift
+    try:
+        design = design_inertia_controller(cal, from_gear, to_gear, float(getattr(args, "ts", 0.01)))
+    except ValueError as exc:
+        print(f"tcu-service design: error: {exc}", file=sys.stderr)
+        return 2
+    data = design_to_json(design)
+    st = data["stability"]
+    cr = data["crossovers_rad_s"]
+    print(f"inertia-phase design {from_gear}->{to_gear}, Ts = {design.ts_s * 1e3:.0f} ms (1 sample CAN delay)")
+    print(f"  gamma_min = {design.gamma_min:.4f}   gamma = {design.gamma:.4f}   epsilon_max = {design.epsilon_max:.4f}")
+    print(f"  nominal closed-loop spectral radius = {design.nominal_spectral_radius:.4f}")
+    print(f"  {st['n_corners']} corners (±30 % J_in, J_t, J_v, k_o): "
+          f"{'all stable' if st['all_stable'] else 'UNSTABLE corners!'}, worst spectral radius = "
+          f"{st['worst_spectral_radius']:.4f}")
+    print(f"  crossover: slip/motor loop {cr['slip']:.1f} rad/s, torque/clutch loop {cr['torque']:.1f} rad/s")
+    print(f"  controller: {design.K.nstates} states, feedback '{design.feedback}' (u = K (r - y))")
+    if args.json_file:
+        with open(args.json_file, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=1)
+        print(f"  wrote {args.json_file}")
+    if args.plot_file:
+        _plot(design, args.plot_file)
+        print(f"  wrote {args.plot_file}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry point: ``python -m tcu_service.design_report [options]``."""
+    parser = argparse.ArgumentParser(prog="tcu-service design", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help
+        return int(exc.code or 0)
+    return run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
