@@ -83,6 +83,55 @@ class MessageSpec:
         return self.data_id_list is not None
 
 
+class _IntelLayout:
+    """Bit packing of one message whose signals are all Intel (little-endian) byte order.
+
+    cantools' generic ``Message.encode``/``decode`` cost ≈ 8 µs per frame here, most of it
+    generic dispatch; with 7–12 frames per 10 ms on each side that alone eats the simulated-time
+    speed budget. For Intel-order signals a frame is a little-endian 64-bit integer and each signal
+    a contiguous bit field, so packing is a shift and a mask. Physical↔raw conversion is still
+    cantools' own (``signal.conversion``), and a test checks byte identity with
+    ``Message.encode``/``decode`` over random values for every message.
+    """
+
+    def __init__(self, message: Message) -> None:
+        self.length = message.length
+        self.fields = tuple(
+            (
+                s.name,
+                s.start,
+                (1 << s.length) - 1,
+                (1 << (s.length - 1)) if s.is_signed else 0,
+                s.conversion.numeric_scaled_to_raw,
+                s.conversion.raw_to_scaled,
+            )
+            for s in message.signals
+        )
+
+    @staticmethod
+    def supports(message: Message) -> bool:
+        return all(
+            s.byte_order == "little_endian" and not s.is_float and not s.is_multiplexer and s.multiplexer_ids is None
+            for s in message.signals
+        )
+
+    def encode(self, values: Mapping[str, float]) -> bytearray:
+        word = 0
+        for name, start, mask, _sign, to_raw, _ in self.fields:
+            word |= (int(to_raw(values[name])) & mask) << start
+        return bytearray(word.to_bytes(self.length, "little"))
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        word = int.from_bytes(data, "little")
+        out: dict[str, float] = {}
+        for name, start, mask, sign, _, to_phys in self.fields:
+            raw = (word >> start) & mask
+            if sign and raw & sign:
+                raw -= mask + 1
+            out[name] = to_phys(raw, False)
+        return out
+
+
 def _attribute(message: Message, name: str) -> object | None:
     dbc = message.dbc
     if dbc is None or name not in dbc.attributes:
@@ -168,6 +217,8 @@ class CanCodec:
         self.db = db if db is not None else load_database()
         self._by_name: dict[str, tuple[Message, MessageSpec]] = {}
         self._by_id: dict[int, tuple[Message, MessageSpec]] = {}
+        self._layouts: dict[str, _IntelLayout] = {}
+        self._layouts_by_id: dict[int, _IntelLayout] = {}
         seen_lists: dict[bytes, str] = {}
         for message in self.db.messages:
             if message.is_extended_frame:
@@ -179,6 +230,9 @@ class CanCodec:
                     raise DbcError(f"messages {other} and {spec.name} share an E2E DataIDList")
             self._by_name[message.name] = (message, spec)
             self._by_id[message.frame_id] = (message, spec)
+            if _IntelLayout.supports(message):
+                self._layouts[message.name] = _IntelLayout(message)
+                self._layouts_by_id[message.frame_id] = self._layouts[message.name]
 
     # ------------------------------------------------------------------ lookup
     def spec(self, name: str) -> MessageSpec:
@@ -229,7 +283,11 @@ class CanCodec:
         if spec.protected:
             full[CHECKSUM_SIGNAL] = 0
             full[COUNTER_SIGNAL] = counter % COUNTER_MODULO
-        data = bytearray(message.encode(full, scaling=True, padding=False, strict=False))
+        layout = self._layouts.get(name)
+        if layout is not None:
+            data = layout.encode(full)
+        else:
+            data = bytearray(message.encode(full, scaling=True, padding=False, strict=False))
         if spec.data_id_list is not None:
             e2e_p02_protect(data, spec.data_id_list, length=spec.length, increment_counter=False)
         return bytes(data)
@@ -237,8 +295,16 @@ class CanCodec:
     # ------------------------------------------------------------------ decode
     def decode(self, frame_id: int, data: bytes) -> dict[str, float]:
         """Decode a frame to physical values (no range or E2E check; see supervision)."""
+        layout = self._layouts_by_id.get(frame_id)
+        if layout is not None and len(data) == layout.length:
+            return layout.decode(data)
         message, _ = self._by_id[frame_id]
         return message.decode(data, decode_choices=False, scaling=True)  # type: ignore[return-value]
+
+    def encode_reference(self, name: str, values: Mapping[str, float]) -> bytes:
+        """Plain cantools encoding of the full signal dict (E2E header included), for checks."""
+        message, _ = self._by_name[name]
+        return message.encode(dict(values), scaling=True, padding=False, strict=False)
 
     def check_crc(self, spec: MessageSpec, data: bytes) -> bool:
         """True if the E2E CRC of a frame of ``spec`` is correct (True for unprotected messages)."""

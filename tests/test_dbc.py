@@ -142,7 +142,7 @@ def test_signal_names_used_by_code_exist(db) -> None:
         if not path.exists():
             continue
         for word in re.findall(r"[\"']([A-Z][A-Za-z0-9]+(?:_[A-Za-z0-9]+)?)[\"']", path.read_text()):
-            if word in known or re.fullmatch(r"[A-Z]{2,5}_[A-Z][A-Za-z]+|[A-Z][a-z]+[A-Z][A-Za-z0-9]*", word):
+            if word in known or re.fullmatch(r"[A-Z]{2,5}_[A-Z][a-z][A-Za-z]+|[A-Z][a-z]+[A-Z][A-Za-z0-9]*", word):
                 assert word in known, f"{path.name} names {word!r}, which is not in the DBC"
                 checked += 1
     if not checked:

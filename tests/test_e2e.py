@@ -79,3 +79,27 @@ def test_data_id_lists_protect_against_masquerading(codec: CanCodec, nominal_val
     for a, b in itertools.permutations(protected, 2):
         frame = tx.frame(a.name, nominal_values[a.name])
         assert not codec.check_crc(b, frame.data) or a.data_id_list[codec.counter_of(frame.data)] == b.data_id_list[codec.counter_of(frame.data)]
+
+
+def test_fast_layout_is_byte_identical_to_cantools(codec: CanCodec) -> None:
+    """The shift-and-mask packer gives exactly cantools' bytes and values for every message."""
+    import random
+
+    rng = random.Random(7)
+    for spec in codec.specs:
+        message = codec.db.get_message_by_name(spec.name)
+        for _ in range(300):
+            values = {}
+            for sig in message.signals:
+                raw = rng.randint(0, (1 << sig.length) - 1)
+                if sig.is_signed and raw >= 1 << (sig.length - 1):
+                    raw -= 1 << sig.length
+                values[sig.name] = sig.conversion.raw_to_scaled(raw, False)
+            data = bytes(codec._layouts[spec.name].encode(values))
+            assert data == codec.encode_reference(spec.name, values), spec.name
+            assert codec.decode(spec.frame_id, data) == message.decode(data, decode_choices=False), spec.name
+            payload = {k: v for k, v in values.items() if k not in ("CHECKSUM", "COUNTER")}
+            if all(s.minimum <= payload[s.name] <= s.maximum for s in spec.signals):
+                framed = codec.encode(spec.name, payload, counter=3)
+                expected = bytearray(codec.encode_reference(spec.name, dict(payload, CHECKSUM=0, COUNTER=3)))
+                assert framed[1:] == bytes(expected[1:])
