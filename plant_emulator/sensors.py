@@ -1,0 +1,157 @@
+"""Sensor models: truth → readings in CAN units, quantised at the DBC resolution (DESIGN §4).
+
+Optional seeded Gaussian noise (std in CAN units, from :class:`PlantParams`) and fault hooks:
+``stuck`` (reading frozen at a value, or at the current reading when ``value`` is ``None``) and
+``offset`` (value added before quantisation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+from dataclasses import dataclass
+
+from .params import PlantParams
+
+RAD_S_TO_RPM = 30.0 / math.pi
+
+
+@dataclass(frozen=True)
+class SensorReadings:
+    """What the plant's ECUs measure, in CAN units, quantised at DBC resolution."""
+
+    engine_speed_rpm: float  # 0.25
+    engine_torque_actual_nm: float  # 0.25
+    motor_speed_rpm: float  # 0.5
+    motor_torque_actual_nm: float  # 0.25
+    motor_torque_limit_nm: float  # 2
+    wheel_speed_fl_kmh: float  # 0.03125
+    wheel_speed_fr_kmh: float
+    wheel_speed_rl_kmh: float
+    wheel_speed_rr_kmh: float
+    clutch1_position_mm: float  # 0.005
+    clutch2_position_mm: float
+    clutch1_fault: bool
+    clutch2_fault: bool
+    input_shaft1_speed_rpm: float  # 0.25
+    input_shaft2_speed_rpm: float
+    shaft1_gear: int  # engaged gear, 0 while not engaged
+    shaft2_gear: int
+
+
+SENSOR_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(SensorReadings))
+
+#: DBC resolution per analogue reading (booleans and gears are exact).
+RESOLUTION: dict[str, float] = {
+    "engine_speed_rpm": 0.25,
+    "engine_torque_actual_nm": 0.25,
+    "motor_speed_rpm": 0.5,
+    "motor_torque_actual_nm": 0.25,
+    "motor_torque_limit_nm": 2.0,
+    "wheel_speed_fl_kmh": 0.03125,
+    "wheel_speed_fr_kmh": 0.03125,
+    "wheel_speed_rl_kmh": 0.03125,
+    "wheel_speed_rr_kmh": 0.03125,
+    "clutch1_position_mm": 0.005,
+    "clutch2_position_mm": 0.005,
+    "input_shaft1_speed_rpm": 0.25,
+    "input_shaft2_speed_rpm": 0.25,
+}
+
+FAULT_KINDS = ("stuck", "offset")
+
+
+def quantize(value: float, resolution: float) -> float:
+    """Round to the nearest multiple of ``resolution`` (what the DBC scale can carry)."""
+    return round(value / resolution) * resolution
+
+
+class SensorModel:
+    """Noise, faults and quantisation. Deterministic for a given seed."""
+
+    def __init__(self, params: PlantParams, seed: int = 0) -> None:
+        self._rng = random.Random(seed)
+        self._std: dict[str, float] = {}
+        for name in RESOLUTION:
+            if name.endswith("_rpm"):
+                std = params.speed_noise_std_rpm
+            elif name.endswith("_kmh"):
+                std = params.wheel_speed_noise_std_kmh
+            elif name.endswith("_mm"):
+                std = params.position_noise_std_mm
+            elif name == "motor_torque_limit_nm":
+                std = 0.0
+            else:
+                std = params.torque_noise_std_nm
+            if std > 0.0:
+                self._std[name] = std
+        self._faults: dict[str, tuple[str, float | None]] = {}
+        self._stuck_value: dict[str, float] = {}
+        self._last: SensorReadings | None = None
+
+    # --- fault hooks ----------------------------------------------------------------------------
+    def set_fault(self, name: str, kind: str = "stuck", value: float | None = None) -> None:
+        if name not in SENSOR_NAMES:
+            raise ValueError(f"unknown sensor {name!r}; valid: {', '.join(SENSOR_NAMES)}")
+        if kind not in FAULT_KINDS:
+            raise ValueError(f"unknown sensor fault kind {kind!r}; valid: {', '.join(FAULT_KINDS)}")
+        if kind == "offset" and value is None:
+            raise ValueError("an offset fault needs a value")
+        self._faults[name] = (kind, value)
+        self._stuck_value.pop(name, None)
+        if kind == "stuck":
+            if value is not None:
+                self._stuck_value[name] = value
+            elif self._last is not None:
+                self._stuck_value[name] = getattr(self._last, name)
+
+    def clear_fault(self, name: str) -> None:
+        if name not in SENSOR_NAMES:
+            raise ValueError(f"unknown sensor {name!r}; valid: {', '.join(SENSOR_NAMES)}")
+        self._faults.pop(name, None)
+        self._stuck_value.pop(name, None)
+
+    @property
+    def faults(self) -> dict[str, tuple[str, float | None]]:
+        return dict(self._faults)
+
+    # --- measurement ----------------------------------------------------------------------------
+    def measure(self, raw: dict[str, float | int | bool]) -> SensorReadings:
+        """``raw``: true values in CAN units for every name in :data:`SENSOR_NAMES`."""
+        return self.measure_values(tuple(raw[n] for n in SENSOR_NAMES))
+
+    def measure_values(self, raw: tuple) -> SensorReadings:
+        """Like :meth:`measure` with the true values as a tuple in :data:`SENSOR_NAMES` order."""
+        if self._std or self._faults:
+            out = list(raw)
+            if self._std:
+                gauss = self._rng.gauss
+                for name, std in self._std.items():
+                    i = _INDEX[name]
+                    out[i] = out[i] + gauss(0.0, std)
+            if self._faults:
+                for name, (kind, value) in self._faults.items():
+                    i = _INDEX[name]
+                    if kind == "offset":
+                        out[i] = out[i] + value  # type: ignore[operator]
+                    else:
+                        if name not in self._stuck_value:
+                            self._stuck_value[name] = out[i]  # freeze at the first reading
+                        out[i] = self._stuck_value[name]
+            raw = tuple(out)
+        vals = [v if res is None else round(v / res) * res for v, res in zip(raw, _RES_BY_INDEX)]
+        for i in _BOOL_INDEX:
+            vals[i] = bool(vals[i])
+        for i in _INT_INDEX:
+            vals[i] = int(vals[i])
+        readings = object.__new__(SensorReadings)
+        readings.__dict__.update(zip(SENSOR_NAMES, vals))  # fast path for the frozen dataclass
+        self._last = readings
+        return readings
+
+
+_INDEX = {name: i for i, name in enumerate(SENSOR_NAMES)}
+_RES_BY_INDEX = tuple(RESOLUTION.get(name) for name in SENSOR_NAMES)
+_BOOL_INDEX = (_INDEX["clutch1_fault"], _INDEX["clutch2_fault"])
+_INT_INDEX = (_INDEX["shaft1_gear"], _INDEX["shaft2_gear"])
