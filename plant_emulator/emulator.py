@@ -1,0 +1,324 @@
+"""The plant emulator as a bus node (docs/ARCHITECTURE.md "Node protocol").
+
+``Emulator`` owns no bus and no clock: ``on_message(msg, t_s)`` takes a frame received at
+``t_s``; ``step(t_s)`` is called once per millisecond and
+
+1. ticks the command supervision every 10 ms (AUTOSAR E2E_SM NONEWDATA for missing frames),
+2. lets the virtual ECUs decide the plant inputs (HCU scenario demand and split, MCU/CAS/TSS
+   commands while valid, fallbacks after 100 ms without valid commands),
+3. opens/closes plant fault windows and advances the plant exactly 1 ms,
+4. encodes (E2E) every message whose DBC cycle (``GenMsgCycleTime``) and phase
+   (``GenMsgStartDelayTime``) fall on this millisecond — ``t_ms ≥ delay`` and
+   ``(t_ms − delay) mod cycle = 0`` — passes them through the bus-layer faults and returns them.
+
+Same scenario and seed → the same frames, byte for byte.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import can
+
+from tcu_service.codec import CanCodec, E2ETransmitter
+from tcu_service.supervision import FrameVerdict, RxSupervisor
+
+from . import plantcan
+from .driveline import InitialState, Plant, PlantInputs, PlantTruth
+from .ecus import Cas, Ems, Hcu, Mcu, Tss
+from .faults import FaultSchedule, TxFrame
+from .scenario import Scenario
+
+SUPERVISION_CYCLE_MS = 10
+_NAN = math.nan
+
+
+@dataclass(frozen=True)
+class ReceivedCommands:
+    """The TCU frames as last received with a correct E2E check (SI units; NaN / None if never)."""
+
+    motor_torque_cmd_nm: float = _NAN
+    torque_intervention_active: bool = False
+    clutch1_position_cmd_mm: float = _NAN
+    clutch2_position_cmd_mm: float = _NAN
+    shaft1_gear_target: int | None = None
+    shaft2_gear_target: int | None = None
+    shift_phase: str = "NONE"
+    current_gear: int | None = None
+    target_gear: int | None = None
+    slip_speed_estimate_rad_s: float = _NAN
+    slip_ref_rad_s: float = _NAN
+    output_torque_est_nm: float = _NAN
+    output_torque_ref_nm: float = _NAN
+
+
+@dataclass
+class EmulatorCounters:
+    frames_sent: dict[str, int] = field(default_factory=dict)
+    frames_received: int = 0  # from other nodes (echoes of our own frames not counted)
+    echoes: int = 0  # our own frames looped back by the bus (udp_multicast)
+    commands_rejected: int = 0  # TCU frames failing E2E / length / range / sequence
+    intrusions: int = 0  # one of our IDs sent by someone else
+    fallbacks_active: dict[str, bool] = field(default_factory=dict)
+    fallback_entries: dict[str, int] = field(default_factory=dict)
+    fault_frames: dict[str, int] = field(default_factory=dict)
+
+
+class Emulator:
+    """Rest-bus simulation of every ECU but the TCU, plus the driveline (1 ms steps)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        codec: CanCodec | None = None,
+        *,
+        plant_factory: Callable[..., Any] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.codec = codec if codec is not None else CanCodec()
+        self.tx = E2ETransmitter(self.codec)
+        self._saturate = plantcan.Saturator(self.codec)
+        self._phase_names = plantcan.shift_phase_names(self.codec)
+        own_ids = [self.codec.spec(n).frame_id for n in plantcan.TX_MESSAGES]
+        self.rx = RxSupervisor(self.codec, plantcan.RX_MESSAGES, own_ids)
+        self._cmd_ids = frozenset(self.codec.spec(n).frame_id for n in plantcan.COMMAND_MESSAGES)
+        self._name_by_id = {s.frame_id: s.name for s in self.codec.specs}
+
+        hcu = Hcu(scenario)
+        engine0, motor0 = hcu.split(scenario.driver_demand_at(0.0))
+        initial = InitialState(
+            gear=scenario.initial_gear or 1,
+            vehicle_speed_kmh=scenario.initial_speed_kmh,
+            engine_torque_nm=engine0,
+            motor_torque_nm=motor0,
+            coast=scenario.coast,
+        )
+        factory = plant_factory if plant_factory is not None else Plant
+        self.plant = factory(scenario.plant, initial, scenario.seed)
+        truth0 = self.plant.truth()
+        self.hcu = hcu
+        self.ems = Ems(engine_speed_rpm=truth0.engine_speed_rad_s * 30.0 / math.pi)
+        self.mcu = Mcu()
+        self.cas = Cas((truth0.clutch1_position_mm, truth0.clutch2_position_mm))
+        self.tss = Tss((truth0.shaft1_gear, truth0.shaft2_gear))
+        self.faults = FaultSchedule(scenario.faults, self.codec)
+
+        builders: dict[str, Callable[[], dict[str, float]]] = {
+            plantcan.HCU_REQUEST: self.hcu.frame_values,
+            plantcan.EMS_ENGINE: self._ems_values,
+            plantcan.MCU_MOTOR: lambda: plantcan.create_mcu_motor(self._sensors()),
+            plantcan.ESC_WHEEL_SPEEDS: lambda: plantcan.create_esc_wheel_speeds(self._sensors()),
+            plantcan.CAS_CLUTCH: lambda: plantcan.create_cas_clutch(self._sensors()),
+            plantcan.TSS_SHAFTS: lambda: plantcan.create_tss_shafts(self._sensors()),
+            plantcan.PLANT_TRUTH: lambda: plantcan.create_plant_truth(self.plant.truth()),
+        }
+        self._schedule = []
+        for name in plantcan.TX_MESSAGES:
+            spec = self.codec.spec(name)
+            cycle_ms = max(1, round(spec.cycle_time_s * 1000))
+            delay_ms = round(spec.start_delay_s * 1000)
+            self._schedule.append((name, spec, cycle_ms, delay_ms, builders[name]))
+        # due table over the common period of all cycles: only candidates are checked per ms
+        self._period = math.lcm(*(c for _, _, c, _, _ in self._schedule))
+        self._due = [
+            [e for e in self._schedule if (k - e[3]) % e[2] == 0] for k in range(self._period)
+        ]
+        self._counters = EmulatorCounters(frames_sent={n: 0 for n in plantcan.TX_MESSAGES})
+        self._sensor_cache = None
+        self._last_tick_ms: int | None = None
+        self.time_s = 0.0
+        self.steps = 0
+        self.inputs: PlantInputs | None = None
+        self._cmd_dirty = True
+        self._cmd_recheck_s = 0.0
+
+    # ------------------------------------------------------------------ node protocol
+    def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict:
+        """A frame received from the bus at ``t_s`` (TCU commands go through E2E supervision)."""
+        verdict = self.rx.on_message(msg, t_s)
+        if msg.arbitration_id in self._cmd_ids:
+            self._cmd_dirty = True
+        c = self._counters
+        if verdict is FrameVerdict.ECHO:
+            c.echoes += 1
+            return verdict
+        c.frames_received += 1
+        if verdict is FrameVerdict.INTRUSION:
+            c.intrusions += 1
+        elif verdict not in (FrameVerdict.OK, FrameVerdict.UNKNOWN_ID, FrameVerdict.ECHO):
+            c.commands_rejected += 1
+        return verdict
+
+    def step(self, t_s: float) -> list[can.Message]:
+        """Advance the plant 1 ms from ``t_s``; return the frames due in this millisecond."""
+        k = int(round(t_s * 1000.0))
+        self.time_s = t_s
+        rx = self.rx
+        if k % SUPERVISION_CYCLE_MS == 0 and k != self._last_tick_ms:
+            rx.tick(t_s)
+            self._last_tick_ms = k
+            self._cmd_dirty = True
+        if self._cmd_dirty or t_s >= self._cmd_recheck_s:
+            self._update_commands(t_s)
+        hcu = self.hcu.update(t_s)
+        engine = self.ems.update(hcu)
+        motor = self.mcu.request(hcu)
+        c1, c2 = self.cas.targets_mm
+        g1, g2 = self.tss.targets
+        faults = self.faults
+        if faults:
+            faults.update_plant(self.plant, t_s)
+        u = self.inputs
+        if u is None or (u.engine_torque_request_nm, u.motor_torque_request_nm, u.clutch1_position_cmd_mm,
+                         u.clutch2_position_cmd_mm, u.shaft1_gear_target, u.shaft2_gear_target) != (
+                engine, motor, c1, c2, g1, g2):
+            self.inputs = u = PlantInputs(engine, motor, c1, c2, g1, g2)
+        self.plant.step(t_s, u)
+        self.steps += 1
+        self._sensor_cache = None
+
+        tx = self.tx
+        saturate = self._saturate
+        frames: list[TxFrame] | list[can.Message] = []
+        for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+            if k < delay_ms or (k - delay_ms) % cycle_ms:
+                continue
+            values = saturate(name, build())
+            if faults:
+                counter = tx.next_counter(name)
+                frames.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))  # type: ignore[arg-type]
+            else:
+                frames.append(tx.frame(name, values, t_s))  # type: ignore[arg-type]
+        if faults:
+            processed = faults.process(frames, t_s)  # type: ignore[arg-type]
+            out = []
+            for fr in processed:
+                faults.note_sent(fr)
+                out.append(fr.msg)
+            self._counters.fault_frames = dict(faults.applied)
+        else:
+            out = frames  # type: ignore[assignment]
+        sent = self._counters.frames_sent
+        names = self._name_by_id
+        for msg in out:
+            rx.note_sent(msg.arbitration_id, msg.data)
+            name = names.get(msg.arbitration_id)
+            if name is not None:
+                sent[name] = sent.get(name, 0) + 1
+        return out  # type: ignore[return-value]
+
+    def _update_commands(self, t_s: float) -> None:
+        rx = self.rx
+        st_m = rx.status(plantcan.TCU_MOTOR_TORQUE_REQ)
+        st_c = rx.status(plantcan.TCU_CLUTCH_CMD)
+        st_g = rx.status(plantcan.TCU_GEAR_CMD)
+        self.mcu.update_command(st_m, t_s)
+        self.cas.update(st_c, t_s)
+        self.tss.update(st_g, self._engaged_gears, t_s)
+        self._cmd_dirty = False
+        self._cmd_recheck_s = min(
+            self.mcu.guard.next_change_s(st_m.valid),
+            self.cas.guard.next_change_s(st_c.valid),
+            self.tss.guard.next_change_s(st_g.valid),
+        )
+
+    def _ems_values(self) -> dict[str, float]:
+        s = self._sensors()
+        self.ems.measure(s.engine_speed_rpm)
+        return plantcan.create_ems_engine(s)
+
+    def _engaged_gears(self) -> tuple[int, int]:
+        truth = self.plant.truth()
+        return truth.shaft1_gear, truth.shaft2_gear
+
+    def _sensors(self):
+        s = self._sensor_cache
+        if s is None:
+            s = self._sensor_cache = self.plant.sensors()
+        return s
+
+    # ------------------------------------------------------------------ read side
+    @property
+    def truth(self) -> PlantTruth:
+        return self.plant.truth()
+
+    @property
+    def last_commands(self) -> ReceivedCommands:
+        st = self.rx.statuses()
+        kw: dict[str, Any] = {}
+        v = st[plantcan.TCU_MOTOR_TORQUE_REQ].values
+        if v is not None:
+            m = plantcan.parse_tcu_motor_torque_req(v)
+            kw.update(motor_torque_cmd_nm=m.motor_torque_nm, torque_intervention_active=m.intervention_active)
+        v = st[plantcan.TCU_CLUTCH_CMD].values
+        if v is not None:
+            c = plantcan.parse_tcu_clutch_cmd(v)
+            kw.update(clutch1_position_cmd_mm=c.clutch1_position_mm, clutch2_position_cmd_mm=c.clutch2_position_mm)
+        v = st[plantcan.TCU_GEAR_CMD].values
+        if v is not None:
+            g = plantcan.parse_tcu_gear_cmd(v)
+            kw.update(shaft1_gear_target=g.shaft1_gear, shaft2_gear_target=g.shaft2_gear)
+        v = st[plantcan.TCU_STATUS].values
+        if v is not None:
+            s = plantcan.parse_tcu_status(v, self._phase_names)
+            kw.update(shift_phase=s.shift_phase, current_gear=s.current_gear, target_gear=s.target_gear)
+        v = st[plantcan.TCU_CONTROL_DEBUG].values
+        if v is not None:
+            d = plantcan.parse_tcu_control_debug(v)
+            kw.update(
+                slip_speed_estimate_rad_s=d.slip_speed_estimate_rad_s,
+                slip_ref_rad_s=d.slip_speed_reference_rad_s,
+                output_torque_est_nm=d.output_torque_estimate_nm,
+                output_torque_ref_nm=d.output_torque_reference_nm,
+            )
+        return ReceivedCommands(**kw)
+
+    @property
+    def fallbacks_active(self) -> dict[str, bool]:
+        return {"MCU": self.mcu.guard.fallback, "CAS": self.cas.guard.fallback, "TSS": self.tss.guard.fallback}
+
+    @property
+    def counters(self) -> EmulatorCounters:
+        """Frames sent per message, frames received, rejected commands, fallbacks (live object)."""
+        c = self._counters
+        c.fallbacks_active = self.fallbacks_active
+        c.fallback_entries = {
+            "MCU": self.mcu.guard.fallback_entries,
+            "CAS": self.cas.guard.fallback_entries,
+            "TSS": self.tss.guard.fallback_entries,
+        }
+        return c
+
+    def finished(self, t_s: float) -> bool:
+        """True once ``t_s`` has reached the scenario duration."""
+        return t_s >= self.scenario.duration_s - 1e-9
+
+    def kpi_summary(self) -> str:
+        """One line: scenario, simulated time, speed, gear, energy, frames, rejections, fallbacks."""
+        tr = self.truth
+        c = self.counters
+        fb = ",".join(f"{k}={n}" for k, n in c.fallback_entries.items())
+        return (
+            f"{self.scenario.name}: t={tr.time_s:.3f} s v={tr.vehicle_speed_m_s * 3.6:.2f} km/h "
+            f"gear={transmitting_gear(tr)} engine={tr.engine_speed_rad_s * 30 / math.pi:.0f} rpm "
+            f"clutch_energy={tr.clutch_energy_j:.0f} J frames_sent={sum(c.frames_sent.values())} "
+            f"frames_received={c.frames_received} echoes={c.echoes} commands_rejected={c.commands_rejected} "
+            f"fallback_entries[{fb}] shift_phase={self.last_commands.shift_phase}"
+        )
+
+
+def transmitting_gear(truth: PlantTruth) -> int:
+    """Gear carrying the torque: the engaged gear behind a locked clutch, else behind the clutch
+    transmitting more torque, else 0."""
+    if truth.clutch1_locked and truth.shaft1_gear:
+        return truth.shaft1_gear
+    if truth.clutch2_locked and truth.shaft2_gear:
+        return truth.shaft2_gear
+    a1, a2 = abs(truth.clutch1_torque_nm), abs(truth.clutch2_torque_nm)
+    if a1 >= a2 and a1 > 0 and truth.shaft1_gear:
+        return truth.shaft1_gear
+    if a2 > 0 and truth.shaft2_gear:
+        return truth.shaft2_gear
+    return 0

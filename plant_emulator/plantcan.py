@@ -1,0 +1,206 @@
+"""The plant side's only module that names DBC signals (DESIGN §1.2, docs/ARCHITECTURE.md).
+
+TX: one ``create_<message>()`` per message the emulated ECUs send. Each returns the physical
+signal values of one frame (a ``dict`` for :meth:`tcu_service.codec.CanCodec.encode`), saturated
+to the DBC ``[min|max]`` range so that encoding never fails on a physically extreme value (a
+sensor saturates, it does not crash the ECU). E2E header signals are added by the codec.
+
+RX: ``parse_<message>()`` turns the decoded values of a TCU frame (as published by
+:class:`tcu_service.supervision.RxSupervisor`) into a small frozen dataclass in SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+from tcu_service.codec import CanCodec
+
+from .driveline import PlantTruth
+from .sensors import SensorReadings
+
+# message names (DBC) -------------------------------------------------------------------------
+HCU_REQUEST = "HCU_Request"
+EMS_ENGINE = "EMS_Engine"
+MCU_MOTOR = "MCU_Motor"
+ESC_WHEEL_SPEEDS = "ESC_WheelSpeeds"
+CAS_CLUTCH = "CAS_Clutch"
+TSS_SHAFTS = "TSS_Shafts"
+PLANT_TRUTH = "PLANT_Truth"
+TCU_MOTOR_TORQUE_REQ = "TCU_MotorTorqueReq"
+TCU_CLUTCH_CMD = "TCU_ClutchCmd"
+TCU_GEAR_CMD = "TCU_GearCmd"
+TCU_STATUS = "TCU_Status"
+TCU_CONTROL_DEBUG = "TCU_ControlDebug"
+
+#: Messages the plant emulator sends, keyed by the virtual ECU (DBC node) that sends them.
+TX_MESSAGES_BY_NODE: dict[str, tuple[str, ...]] = {
+    "HCU": (HCU_REQUEST,),
+    "EMS": (EMS_ENGINE,),
+    "MCU": (MCU_MOTOR,),
+    "ESC": (ESC_WHEEL_SPEEDS,),
+    "CAS": (CAS_CLUTCH,),
+    "TSS": (TSS_SHAFTS,),
+    "PLANT": (PLANT_TRUTH,),
+}
+TX_MESSAGES: tuple[str, ...] = tuple(m for ms in TX_MESSAGES_BY_NODE.values() for m in ms)
+#: TCU messages the plant consumes (commands, and status/debug for the trace).
+RX_MESSAGES: tuple[str, ...] = (
+    TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_GEAR_CMD, TCU_STATUS, TCU_CONTROL_DEBUG,
+)
+#: The command messages whose validity the MCU / CAS / TSS supervise.
+COMMAND_MESSAGES: tuple[str, ...] = (TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_GEAR_CMD)
+
+
+class Saturator:
+    """Clip physical values to each signal's DBC range (NaN → range minimum)."""
+
+    def __init__(self, codec: CanCodec) -> None:
+        self._ranges = {
+            spec.name: {s.name: (s.minimum, s.maximum) for s in spec.signals} for spec in codec.specs
+        }
+
+    def __call__(self, name: str, values: dict[str, float]) -> dict[str, float]:
+        ranges = self._ranges[name]
+        for key, v in values.items():
+            lo, hi = ranges[key]
+            if v < lo or v != v:
+                values[key] = lo
+            elif v > hi:
+                values[key] = hi
+        return values
+
+
+# ------------------------------------------------------------------------------ TX (plant → TCU)
+def create_hcu_request(target_gear: int, driver_torque_demand_nm: float, inertia_phase_time_ms: float) -> dict[str, float]:
+    return {
+        "TargetGear": int(target_gear),
+        "DriverTorqueDemand": driver_torque_demand_nm,
+        "InertiaPhaseTimeTarget": inertia_phase_time_ms,
+    }
+
+
+def create_ems_engine(s: SensorReadings) -> dict[str, float]:
+    return {"EngineSpeed": s.engine_speed_rpm, "EngineTorqueActual": s.engine_torque_actual_nm}
+
+
+def create_mcu_motor(s: SensorReadings) -> dict[str, float]:
+    return {
+        "MotorSpeed": s.motor_speed_rpm,
+        "MotorTorqueActual": s.motor_torque_actual_nm,
+        "MotorTorqueLimit": s.motor_torque_limit_nm,
+    }
+
+
+def create_esc_wheel_speeds(s: SensorReadings) -> dict[str, float]:
+    return {
+        "WheelSpeedFL": s.wheel_speed_fl_kmh,
+        "WheelSpeedFR": s.wheel_speed_fr_kmh,
+        "WheelSpeedRL": s.wheel_speed_rl_kmh,
+        "WheelSpeedRR": s.wheel_speed_rr_kmh,
+    }
+
+
+def create_cas_clutch(s: SensorReadings) -> dict[str, float]:
+    return {
+        "Clutch1Position": s.clutch1_position_mm,
+        "Clutch2Position": s.clutch2_position_mm,
+        "Clutch1Fault": int(s.clutch1_fault),
+        "Clutch2Fault": int(s.clutch2_fault),
+    }
+
+
+def create_tss_shafts(s: SensorReadings) -> dict[str, float]:
+    return {
+        "InputShaft1Speed": s.input_shaft1_speed_rpm,
+        "InputShaft2Speed": s.input_shaft2_speed_rpm,
+        "Shaft1Gear": int(s.shaft1_gear),
+        "Shaft2Gear": int(s.shaft2_gear),
+    }
+
+
+def create_plant_truth(truth: PlantTruth) -> dict[str, float]:
+    return {
+        "OutputShaftTorque": truth.output_torque_nm,
+        "Clutch2Slip": truth.slip2_rad_s,
+        "VehicleAccel": truth.vehicle_accel_m_s2,
+        "ClutchEnergy": truth.clutch_energy_j,
+    }
+
+
+# ------------------------------------------------------------------------------ RX (TCU → plant)
+@dataclass(frozen=True)
+class MotorTorqueCommand:
+    motor_torque_nm: float
+    intervention_active: bool
+
+
+@dataclass(frozen=True)
+class ClutchCommand:
+    clutch1_position_mm: float
+    clutch2_position_mm: float
+
+
+@dataclass(frozen=True)
+class GearCommand:
+    shaft1_gear: int
+    shaft2_gear: int
+
+
+@dataclass(frozen=True)
+class TcuStatusInfo:
+    current_gear: int
+    target_gear: int
+    shift_phase: str  # the ShiftPhase value-table name, e.g. "INERTIA_PHASE"
+    safe_state: bool
+
+
+@dataclass(frozen=True)
+class ControlDebugInfo:
+    slip_speed_estimate_rad_s: float
+    slip_speed_reference_rad_s: float
+    output_torque_estimate_nm: float
+    output_torque_reference_nm: float
+
+
+_SHIFT_PHASES = ("FIXED_GEAR", "PRESELECT", "TORQUE_PHASE", "INERTIA_PHASE", "LOCKUP", "SAFE_STATE")
+
+
+def shift_phase_names(codec: CanCodec) -> dict[int, str]:
+    """The ``ShiftPhase`` value table from the DBC (falls back to DESIGN §4's list)."""
+    try:
+        signal = codec.db.get_message_by_name(TCU_STATUS).get_signal_by_name("ShiftPhase")
+        if signal.choices:
+            return {int(k): str(v) for k, v in signal.choices.items()}
+    except KeyError:
+        pass
+    return dict(enumerate(_SHIFT_PHASES))
+
+
+def parse_tcu_motor_torque_req(v: Mapping[str, float]) -> MotorTorqueCommand:
+    return MotorTorqueCommand(float(v["MotorTorqueRequest"]), bool(v["TorqueInterventionActive"]))
+
+
+def parse_tcu_clutch_cmd(v: Mapping[str, float]) -> ClutchCommand:
+    return ClutchCommand(float(v["Clutch1PositionTarget"]), float(v["Clutch2PositionTarget"]))
+
+
+def parse_tcu_gear_cmd(v: Mapping[str, float]) -> GearCommand:
+    return GearCommand(int(v["Shaft1GearTarget"]), int(v["Shaft2GearTarget"]))
+
+
+def parse_tcu_status(v: Mapping[str, float], phase_names: Mapping[int, str] | None = None) -> TcuStatusInfo:
+    names = phase_names if phase_names is not None else dict(enumerate(_SHIFT_PHASES))
+    raw = int(v["ShiftPhase"])
+    phase = names.get(raw, str(raw))
+    return TcuStatusInfo(int(v["CurrentGear"]), int(v["TargetGear"]), phase, phase == "SAFE_STATE")
+
+
+def parse_tcu_control_debug(v: Mapping[str, float]) -> ControlDebugInfo:
+    return ControlDebugInfo(
+        float(v["SlipSpeedEstimate"]),
+        float(v["SlipSpeedReference"]),
+        float(v["OutputTorqueEstimate"]),
+        float(v["OutputTorqueReference"]),
+    )
+
