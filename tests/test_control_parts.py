@@ -96,7 +96,7 @@ def test_bumpless_reset(design):
 # ---------------------------------------------------------------- references and feed-forward
 
 def test_reference_shape():
-    r = InertiaReference(134.0, 917.0, 0.40)
+    r = InertiaReference(134.0, 917.0, 0.40, profile="smoothstep", torque_rise_fraction=0.15)
     s0, send = r.sample(0.0), r.sample(0.40)
     assert s0.slip_rad_s == 134.0 and send.slip_rad_s == 0.0
     assert s0.slip_rate_rad_s2 == 0.0 and send.slip_rate_rad_s2 == 0.0
@@ -117,9 +117,48 @@ def test_reference_shape():
         a, b = r.sample(x), r.sample(x + h)
         assert (b.slip_rad_s - a.slip_rad_s) / h == pytest.approx(a.slip_rate_rad_s2, rel=1e-4, abs=1e-3)
         assert (b.output_torque_nm - a.output_torque_nm) / h == pytest.approx(a.output_torque_rate_nm_s, rel=1e-4, abs=1e-2)
-    assert InertiaReference(134.0, 917.0, 0.6).sample(0.3).slip_rad_s == pytest.approx(67.0)
+    assert InertiaReference(134.0, 917.0, 0.6, profile="smoothstep").sample(0.3).slip_rad_s == pytest.approx(67.0)
     with pytest.raises(ValueError):
         InertiaReference(134.0, 917.0, 0.0)
+
+
+@pytest.mark.parametrize("slip0", [60.0, 134.0, 250.0])
+def test_soft_landing_reference(slip0):
+    """Deceleration rises, holds, then falls with the slip: ε (10 rpm) is reached exactly at T with
+    a slip rate ≤ 50 rad/s² (the lock-up KPI), and the torque ends at the post-lock value."""
+    T, eps = 0.40, 10 * 2 * np.pi / 60
+    r = InertiaReference(slip0, 1160.0, T, final_output_torque_nm=824.0)
+    assert r._landing is not None
+    t = np.linspace(0.0, T, 4001)
+    samples = [r.sample(x) for x in t]
+    slip = np.array([s.slip_rad_s for s in samples])
+    rate = np.array([s.slip_rate_rad_s2 for s in samples])
+    assert np.all(np.diff(slip) < 0)
+    assert slip[-2] == pytest.approx(eps, abs=0.01)
+    assert abs(rate[-2]) <= 50.0
+    assert np.max(np.abs(np.diff(rate))) < 0.01 * r.peak_slip_deceleration_rad_s2  # continuous rate
+    assert rate[0] == 0.0 and -rate.min() == pytest.approx(r.peak_slip_deceleration_rad_s2, rel=1e-3)
+    to = np.array([s.output_torque_nm for s in samples])
+    assert to[0] == 1160.0 and to[-1] == pytest.approx(824.0, abs=0.5)
+    assert r.sample(T + 0.05).output_torque_nm == 824.0 and r.sample(T + 0.2).slip_rad_s < 0.0
+    h = 1e-6
+    for x in (0.05, 0.2, 0.35):
+        a, b = r.sample(x), r.sample(x + h)
+        assert (b.slip_rad_s - a.slip_rad_s) / h == pytest.approx(a.slip_rate_rad_s2, rel=1e-4, abs=1e-3)
+        assert (b.output_torque_nm - a.output_torque_nm) / h == pytest.approx(a.output_torque_rate_nm_s, rel=1e-4, abs=1e-2)
+
+
+def test_small_slip_falls_back_to_smoothstep():
+    r = InertiaReference(3.0, 900.0, 0.40)
+    assert r._landing is None and r.sample(0.2).slip_rad_s == pytest.approx(1.5)
+
+
+def test_post_lock_torque_is_rigid_body_share(params):
+    t_in, load = 100.0, 30.0
+    to = params.post_lock_output_torque_nm(t_in, load)
+    j = params.j_v + params.j_t + params.j_in * params.i_on**2
+    assert to == pytest.approx(load + params.j_v * (params.i_on * t_in - load) / j)
+    assert load < to < params.i_on * t_in
 
 
 def test_feedforward_inverts_the_model(params):
@@ -245,7 +284,7 @@ def test_inertia_phase_completes_in_time(runs, kind, ffe):
     r = runs[kind, ffe]
     assert r.slip_rad_s[0] == pytest.approx(134.0)
     assert r.done_time_s is not None and not r.timed_out
-    assert r.done_time_s == pytest.approx(0.40, abs=0.03)
+    assert r.done_time_s == pytest.approx(0.40, abs=0.035)
     assert -3.0 < r.slip_rad_s[-1] < 10 * 2 * math.pi / 60  # locked (a zero crossing counts as stuck)
     # bumpless: the first command equals the torques at the start
     assert r.input_torque_cmd_nm[0] == pytest.approx(100.0) and r.clutch_torque_cmd_nm[0] == pytest.approx(100.0)
@@ -254,14 +293,15 @@ def test_inertia_phase_completes_in_time(runs, kind, ffe):
 def test_inertia_phase_tracking_hinf(runs):
     for ffe in (0.0, 0.3):
         r = runs["hinf", ffe]
-        assert r.slip_rms_error_rad_s < (0.5 if ffe == 0 else 5.0)
+        # soft-landing slip profile (rise, hold, landing): ~1 % of the 134 rad/s initial slip
+        assert r.slip_rms_error_rad_s < (2.0 if ffe == 0 else 5.0)
         assert r.torque_rms_error_nm < (5.0 if ffe == 0 else 30.0)  # of ~1000 N·m
 
 
 def test_hinf_clearly_better_than_pd_with_ff_error(runs):
     assert runs["hinf", 0.3].torque_rms_error_nm < 0.3 * runs["pd", 0.3].torque_rms_error_nm
     # nominal: PD tuned to match the H∞ tracking
-    assert runs["pd", 0.0].torque_rms_error_nm < 5.0 and runs["pd", 0.0].slip_rms_error_rad_s < 0.5
+    assert runs["pd", 0.0].torque_rms_error_nm < 5.0 and runs["pd", 0.0].slip_rms_error_rad_s < 1.0
 
 
 def test_inertia_phase_robust_plant_corner():

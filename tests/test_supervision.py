@@ -145,18 +145,16 @@ def test_timeout_counter_and_invalid_duration(sup, make_frame) -> None:
     assert sup.counters().timeouts == 1
 
 
-def _flip_rejections(codec: CanCodec, bits: int) -> tuple[int, int]:
+def _flip_rejections(codec: CanCodec, nominal_values, bits: int) -> tuple[int, int]:
     tested = rejected = 0
-    from tests.conftest import NOMINAL_VALUES
-
     for spec in codec.specs:
         if not spec.protected:
             continue
-        sup = RxSupervisor(codec, [spec.name]) if "TCU" not in spec.senders else RxSupervisor(codec, [spec.name])
+        sup = RxSupervisor(codec, [spec.name])
         rx = sup._rx[spec.frame_id]
         tx = E2ETransmitter(codec)
         for counter in range(16):
-            good = tx.frame(spec.name, NOMINAL_VALUES[spec.name]).data
+            good = tx.frame(spec.name, nominal_values[spec.name]).data
             for positions in itertools.combinations(range(64), bits):
                 data = bytearray(good)
                 for p in positions:
@@ -169,8 +167,8 @@ def _flip_rejections(codec: CanCodec, bits: int) -> tuple[int, int]:
 
 
 @pytest.mark.parametrize("bits", [1, 2])
-def test_every_one_and_two_bit_flip_is_rejected(codec, bits, capsys) -> None:
-    tested, rejected = _flip_rejections(codec, bits)
+def test_every_one_and_two_bit_flip_is_rejected(codec, nominal_values, bits, capsys) -> None:
+    tested, rejected = _flip_rejections(codec, nominal_values, bits)
     with capsys.disabled():
         print(f"\n{bits}-bit flips: {tested} frames tested, {rejected} rejected")
     assert tested == 11 * 16 * (64 if bits == 1 else 64 * 63 // 2)

@@ -95,7 +95,7 @@ class InertiaPhaseControl:
 
     def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
                  kind: Literal["hinf", "pd"] = "hinf", ff_error: float = 0.0, ts_s: float = 0.01,
-                 duration_s: float = 0.40, torque_rise_fraction: float = 0.15,
+                 duration_s: float = 0.40, torque_rise_fraction: float = 0.05,
                  lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S, lockup_slip_rate_rad_s2: float = 150.0,
                  timeout_s: float = 0.25, ff_preview_s: float | None = None) -> None:
         validate_gear_pair(from_gear, to_gear)
@@ -132,7 +132,8 @@ class InertiaPhaseControl:
         self._done = False
 
     def start(self, t_s: float, slip_rad_s: float, output_torque_nm: float, input_torque_nm: float,
-              oncoming_clutch_torque_nm: float, road_load_nm: float = 0.0) -> None:
+              oncoming_clutch_torque_nm: float, road_load_nm: float = 0.0,
+              driver_input_torque_nm: float | None = None) -> None:
         """Begin the inertia phase (bumpless: the first command equals the given torques).
 
         Exact when the first :meth:`step` is at the same ``t_s`` with the same measurements (the
@@ -146,15 +147,24 @@ class InertiaPhaseControl:
         slip_rad_s : float
             On-coming clutch slip now (rad/s).
         output_torque_nm : float
-            Output-torque estimate now (N·m); the reference starts (and ends) here.
+            Output-torque estimate now (N·m); the reference starts here.
         input_torque_nm, oncoming_clutch_torque_nm : float
             Torques currently commanded (N·m).
         road_load_nm : float
             Road-load estimate at the wheels (N·m), used by the feed-forward.
+        driver_input_torque_nm : float, optional
+            Input torque the driver demands after the shift (N·m). If given, the output-torque
+            reference ends at the predicted post-lock torque
+            (:meth:`DrivelineParams.post_lock_output_torque_nm`) so lock-up brings no torque
+            step; otherwise it ends where it started.
         """
         self.t0 = float(t_s)
         self.road_load_nm = float(road_load_nm)
-        self.reference = InertiaReference(slip_rad_s, output_torque_nm, self.duration_s, self.torque_rise_fraction)
+        final = None if driver_input_torque_nm is None else self.params.post_lock_output_torque_nm(
+            driver_input_torque_nm, road_load_nm)
+        self.reference = InertiaReference(slip_rad_s, output_torque_nm, self.duration_s,
+                                          self.torque_rise_fraction, final_output_torque_nm=final,
+                                          lockup_slip_rad_s=self.lockup_slip_rad_s)
         r = self.reference.sample(0.0)
         uff = np.array(self.ff.torques(self.reference.sample(self.ff_preview_s), self.road_load_nm))
         e0 = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_nm])

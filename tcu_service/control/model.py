@@ -88,6 +88,15 @@ class DrivelineParams:
         """Copy with ``J_in, J_t, J_v, k_o`` multiplied by the given factors (robustness corners)."""
         return replace(self, j_in=self.j_in * j_in, j_t=self.j_t * j_t, j_v=self.j_v * j_v, k_o=self.k_o * k_o)
 
+    def post_lock_output_torque_nm(self, input_torque_nm: float, road_load_nm: float = 0.0) -> float:
+        """Output-shaft torque once the on-coming clutch is locked (rigid driveline), N·m.
+
+        ``(J_v + J_t + J_in i_on²) ω̇_w = i_on T_in − T_load`` and ``T_o = T_load + J_v ω̇_w``.
+        Ending the inertia-phase torque reference here avoids the lock-up torque step.
+        """
+        j_total = self.j_v + self.j_t + self.j_in * self.i_on**2
+        return road_load_nm + self.j_v * (self.i_on * input_torque_nm - road_load_nm) / j_total
+
     # rigid-body (low-frequency) gains, T_c,off = 0:
     @property
     def slip_gain_input(self) -> float:

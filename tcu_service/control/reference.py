@@ -1,22 +1,39 @@
 """Inertia-phase reference trajectories (DESIGN §2.4, seed §3.1).
 
-With ``x = τ/T`` (``τ`` time since the inertia phase started, ``T`` the desired duration):
+Slip of the on-coming clutch (``τ`` time since the inertia phase started, ``T`` its desired
+duration, ``ε`` the 10 rpm lock-up threshold). Default profile ``"soft_landing"``:
 
-* slip ``ω_s,ref = ω_s0 (1 − 3x² + 2x³)``: slip deceleration ``6 ω_s0 x(1 − x)/T`` grows from 0
-  in the first half, peaks at ``1.5 ω_s0/T`` at mid-phase and falls back to **zero at lock-up**
-  (no torque discontinuity when the clutch locks);
-* output torque ``T_o,ref = T_o0 (1 + β sin²(πx))``: rises in the first half (fast engagement) and
-  falls back to the pre-shift value in the second (soft lock-up), with zero slope at both ends.
+1. the slip deceleration rises smoothly, ``d = a sin²(πτ/2τ₁)`` for ``τ < τ₁`` (no jerk at the
+   start of the phase);
+2. it holds ``a`` (peak deceleration) for ``τ_B``;
+3. it falls with the slip — ``ω_s = (ω_C + δ) e^{−(τ−τ_C)/τ_L} − δ`` — so at the lock-up threshold the
+   slip rate is only ``(ε + δ)/τ_L`` (≈ 34 rad/s² with the defaults). A cubic smoothstep falls to
+   zero rate only *at* zero slip and still slopes at ≈ 2√(3εω_s0)/T ≈ 100–120 rad/s² when the slip
+   crosses 10 rpm, which is what the lock-up slip-acceleration KPI measures. The small target
+   offset ``δ`` makes the slip actually cross zero (the clutch sticks) instead of creeping.
 
-For ``τ ≥ T`` the references hold their end values (slip 0, ``T_o0``); for ``τ < 0`` the start values.
+``a`` and ``τ_B`` are solved so that the slip reaches ``ε`` exactly at ``T``. Where that is not
+possible (very small initial slip) the classic cubic smoothstep ``ω_s0 (1 − 3x² + 2x³)``,
+``x = τ/T``, is used (profile ``"smoothstep"``, also selectable).
+
+Output-shaft torque: ``T_o,ref = T_o0 + (T_end − T_o0) S₅(x) + β T_o0 sin²(πx)`` with the quintic
+smoothstep ``S₅`` — it rises in the first half (the hump ``β``) and falls back in the second to
+``T_end``, the torque the driveline will carry *after* lock-up (seed: "to avoid lock-up shock").
+``T_end`` defaults to ``T_o0``; the caller passes the predicted post-lock torque
+(:func:`tcu_service.control.model.post_lock_output_torque_nm`).
+
+For ``τ ≥ T`` the torque holds ``T_end`` and the soft landing continues towards ``−δ``; for
+``τ < 0`` the references hold their start values.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ["ReferenceSample", "InertiaReference"]
+
+LOCKUP_SLIP_RAD_S = 10.0 * 2.0 * math.pi / 60.0
 
 
 @dataclass(frozen=True)
@@ -40,6 +57,55 @@ class ReferenceSample:
 
 
 @dataclass(frozen=True)
+class _SoftLanding:
+    """Solved parameters of the soft-landing slip profile (see module docstring)."""
+
+    a: float  # peak deceleration, rad/s²
+    tau_rise_s: float
+    tau_hold_s: float
+    tau_land_s: float
+    offset_rad_s: float
+
+    def sample(self, s0: float, tau: float) -> tuple[float, float, float]:
+        a, t1, tb, tl, d = self.a, self.tau_rise_s, self.tau_hold_s, self.tau_land_s, self.offset_rad_s
+        if tau < t1:
+            w = math.pi / (2.0 * t1)
+            slip = s0 - a * (tau / 2.0 - math.sin(2.0 * w * tau) / (4.0 * w))
+            rate = -a * math.sin(w * tau) ** 2
+            acc = -a * w * math.sin(2.0 * w * tau)
+            return slip, rate, acc
+        s1 = s0 - a * t1 / 2.0
+        if tau < t1 + tb:
+            return s1 - a * (tau - t1), -a, 0.0
+        s_c = s1 - a * tb
+        e = math.exp(-(tau - t1 - tb) / tl)
+        return (s_c + d) * e - d, -(s_c + d) * e / tl, (s_c + d) * e / tl**2
+
+
+def _solve_soft_landing(s0: float, duration_s: float, eps: float, rise: float, land: float,
+                        offset: float) -> _SoftLanding | None:
+    """Peak deceleration ``a`` such that the slip reaches ``eps`` at ``duration_s``; None if the
+    profile does not exist for this slip (then the caller falls back to the smoothstep)."""
+    t1, tl = rise * duration_s, land * duration_s
+
+    def end_time(a: float) -> float:  # time at which the profile reaches eps
+        hold = (s0 + offset) / a - t1 / 2.0 - tl
+        return t1 + hold + tl * math.log(a * tl / (eps + offset))
+
+    lo, hi = (s0 + offset) / duration_s, (s0 + offset) / (t1 / 2.0 + tl)  # hold ≥ 0 at hi
+    if not (end_time(lo) > duration_s > end_time(hi)):
+        return None
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if end_time(mid) > duration_s else (lo, mid)
+    a = 0.5 * (lo + hi)
+    hold = (s0 + offset) / a - t1 / 2.0 - tl
+    if hold < 0.0 or a * tl - offset <= eps:
+        return None
+    return _SoftLanding(a, t1, hold, tl, offset)
+
+
+@dataclass(frozen=True)
 class InertiaReference:
     """Reference generator of the inertia phase.
 
@@ -52,40 +118,83 @@ class InertiaReference:
     duration_s : float
         Desired inertia-phase duration ``T`` (s), default 0.40.
     torque_rise_fraction : float
-        ``β``: peak relative rise of the output-torque reference at mid-phase (default 0.15).
+        ``β``: relative hump of the output-torque reference at mid-phase (default 0.05).
+    final_output_torque_nm : float, optional
+        ``T_end``: output torque at the end of the phase (the predicted post-lock torque);
+        default ``initial_output_torque_nm``.
+    profile : {"soft_landing", "smoothstep"}
+        Slip profile (see module docstring).
+    rise_fraction, landing_fraction : float
+        ``τ₁/T`` and ``τ_L/T`` of the soft-landing profile.
+    landing_offset_rad_s : float
+        ``δ``: the landing aims this far below zero slip so the clutch really sticks.
+    lockup_slip_rad_s : float
+        ``ε``: slip at which the phase ends (10 rpm).
     """
 
     initial_slip_rad_s: float
     initial_output_torque_nm: float
     duration_s: float = 0.40
-    torque_rise_fraction: float = 0.15
+    torque_rise_fraction: float = 0.05
+    final_output_torque_nm: float | None = None
+    profile: str = "soft_landing"
+    rise_fraction: float = 0.3
+    landing_fraction: float = 0.1
+    landing_offset_rad_s: float = 0.3
+    lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S
+    _landing: _SoftLanding | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
+        if self.profile not in ("soft_landing", "smoothstep"):
+            raise ValueError(f"profile must be 'soft_landing' or 'smoothstep', got {self.profile!r}")
+        landing = None
+        if self.profile == "soft_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
+            landing = _solve_soft_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
+                                          self.rise_fraction, self.landing_fraction, self.landing_offset_rad_s)
+        object.__setattr__(self, "_landing", landing)
+
+    @property
+    def end_output_torque_nm(self) -> float:
+        t_end = self.final_output_torque_nm
+        return self.initial_output_torque_nm if t_end is None else t_end
+
+    def _slip(self, tau: float) -> tuple[float, float, float]:
+        s0, T = self.initial_slip_rad_s, self.duration_s
+        if self._landing is not None:
+            return self._landing.sample(s0, tau)
+        x = tau / T
+        return (s0 * (1.0 - 3.0 * x * x + 2.0 * x**3), s0 / T * (-6.0 * x + 6.0 * x * x),
+                s0 / T**2 * (-6.0 + 12.0 * x))
 
     def sample(self, tau_s: float) -> ReferenceSample:
         """References at ``tau_s`` seconds since the phase started."""
         T = self.duration_s
         s0 = self.initial_slip_rad_s
-        t0 = self.initial_output_torque_nm
-        beta = self.torque_rise_fraction
-        if tau_s <= 0.0:
-            return ReferenceSample(s0, 0.0, 0.0, t0, 0.0, 0.0) if tau_s < 0.0 else ReferenceSample(
-                s0, 0.0, -6.0 * s0 / T**2, t0, 0.0, t0 * beta * 2.0 * math.pi**2 / T**2)
-        if tau_s >= T:
-            return ReferenceSample(0.0, 0.0, 0.0, t0, 0.0, 0.0)
+        t0, t1 = self.initial_output_torque_nm, self.end_output_torque_nm
+        if tau_s < 0.0:
+            return ReferenceSample(s0, 0.0, 0.0, t0, 0.0, 0.0)
+        if tau_s >= T:  # the landing continues towards −δ; smoothstep ends at rest
+            if self._landing is None:
+                return ReferenceSample(0.0, 0.0, 0.0, t1, 0.0, 0.0)
+            return ReferenceSample(*self._landing.sample(s0, tau_s), t1, 0.0, 0.0)
+        slip, slip_rate, slip_acc = self._slip(tau_s)
         x = tau_s / T
-        slip = s0 * (1.0 - 3.0 * x * x + 2.0 * x**3)
-        slip_rate = s0 / T * (-6.0 * x + 6.0 * x * x)
-        slip_acc = s0 / T**2 * (-6.0 + 12.0 * x)
+        dt = t1 - t0
+        hump = self.torque_rise_fraction * t0
+        s5 = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+        s5_d = 30.0 * x * x * (1.0 - x) ** 2 / T
+        s5_dd = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / T**2
         sp = math.sin(math.pi * x)
-        to = t0 * (1.0 + beta * sp * sp)
-        to_rate = t0 * beta * math.pi / T * math.sin(2.0 * math.pi * x)
-        to_acc = t0 * beta * 2.0 * math.pi**2 / T**2 * math.cos(2.0 * math.pi * x)
+        to = t0 + dt * s5 + hump * sp * sp
+        to_rate = dt * s5_d + hump * math.pi / T * math.sin(2.0 * math.pi * x)
+        to_acc = dt * s5_dd + hump * 2.0 * math.pi**2 / T**2 * math.cos(2.0 * math.pi * x)
         return ReferenceSample(slip, slip_rate, slip_acc, to, to_rate, to_acc)
 
     @property
     def peak_slip_deceleration_rad_s2(self) -> float:
-        """``1.5 ω_s0 / T`` at mid-phase (rad/s²)."""
+        """Peak slip deceleration of the profile (rad/s²)."""
+        if self._landing is not None:
+            return self._landing.a
         return 1.5 * self.initial_slip_rad_s / self.duration_s
