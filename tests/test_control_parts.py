@@ -285,7 +285,9 @@ def test_inertia_phase_completes_in_time(runs, kind, ffe):
     assert r.slip_rad_s[0] == pytest.approx(134.0)
     assert r.done_time_s is not None and not r.timed_out
     assert r.done_time_s == pytest.approx(0.40, abs=0.035)
-    assert -3.0 < r.slip_rad_s[-1] < 10 * 2 * math.pi / 60  # locked (a zero crossing counts as stuck)
+    # locked, a zero crossing counts as stuck; after the reference has landed ≤ 3 × 10 rpm is
+    # handed to the lock-up clamp (InertiaPhaseControl.landing_accept_factor)
+    assert -3.0 < r.slip_rad_s[-1] < 3 * 10 * 2 * math.pi / 60
     # bumpless: the first command equals the torques at the start
     assert r.input_torque_cmd_nm[0] == pytest.approx(100.0) and r.clutch_torque_cmd_nm[0] == pytest.approx(100.0)
 

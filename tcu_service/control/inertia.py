@@ -14,7 +14,8 @@ End of the phase (``done``): slip (signed; it falls from positive values) below
 ``lockup_slip_rad_s`` (10 rpm) **and** either the slip rate, estimated by a filtered backward
 difference, below ``lockup_slip_rate_rad_s2`` in magnitude (150 rad/s² ≈ 33 N·m of inertia torque
 at the input, i.e. "slip acceleration ≈ 0") or the reference has ended (``τ ≥ duration``) or the
-slip has crossed zero (the real clutch has stuck already); or a
+slip has crossed zero (the real clutch has stuck already); or, after the reference has ended, slip
+below 3 × 10 rpm with the slip rate small (the lock-up clamp closes the rest); or a
 time-out ``timeout_s`` (0.25 s) after the end of the reference, flagged ``timed_out`` — the core
 decides what to do then (e.g. clamp anyway or abort the shift).
 """
@@ -111,6 +112,7 @@ class InertiaPhaseControl:
         self.lockup_slip_rad_s = float(lockup_slip_rad_s)
         self.lockup_slip_rate_rad_s2 = float(lockup_slip_rate_rad_s2)
         self.timeout_s = float(timeout_s)
+        self.landing_accept_factor = 3.0
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         self.params = DrivelineParams.from_calibration(cal, from_gear, to_gear)
         self.ff = FeedForward(self.params, ff_error)
@@ -217,6 +219,11 @@ class InertiaPhaseControl:
         locked = slip_rad_s < self.lockup_slip_rad_s and (
             abs(self._slip_rate) < self.lockup_slip_rate_rad_s2 or tau >= self.duration_s
             or slip_rad_s <= 0.0)
+        # once the reference has landed, a residual slip of a few rpm that the feedback is still
+        # integrating away (clutch μ off its calibration, heat) is closed by the lock-up clamp
+        landed = (tau >= self.duration_s and slip_rad_s < self.landing_accept_factor * self.lockup_slip_rad_s
+                  and abs(self._slip_rate) < self.lockup_slip_rate_rad_s2)
+        locked = locked or landed
         timed_out = (not locked) and tau >= self.duration_s + self.timeout_s
         self._done = locked or timed_out
         return InertiaCommand(float(u[0]), float(u[1]), r.slip_rad_s, r.output_torque_nm,

@@ -1,0 +1,227 @@
+"""TCU cycle benchmark (issue 5 "Performance"): per-cycle compute and 10 ms tick lateness.
+
+1. **Compute**: the plant emulator (``upshift_1_2``, repeated) produces realistic frames in
+   lockstep; per TCU cycle the timed section is: deliver the cycle's received frames to
+   ``TcuNode.on_message`` (decode, E2E, range; 6 frames + ``PLANT_Truth`` ignored), ``TcuNode.step``
+   (supervision tick, snapshot, controller, guard, encode the five frames) and ``bus.send`` of the
+   five frames on a python-can ``virtual`` bus. The emulator's own time is not counted.
+   Reported: median / p99 / max in µs, without and with the sends.
+2. **Ticker**: the real :class:`tcu_service.ticker.Ticker` at 10 ms with the same per-cycle work
+   in its callback, for ``--cycles`` ticks (default 3000 = 30 s; ``--long`` = 60000 = 10 min);
+   lateness against the absolute deadline p50 / p99 / max and missed ticks. ``--load`` runs it a
+   second time with one CPU-bound process (``python -c "while True: pass"``) started before and
+   killed by its PID afterwards.
+
+Usage::
+
+    python benchmarks/bench_tcu_cycle.py [--cycles N | --long] [--load [--skip-idle]] [--fifo]
+                                         [--ticker auto|timerfd|call_at|hybrid] [--compute-cycles N]
+                                         [--skip-compute] [--json FILE]
+
+Measured figures and the method are in the TCU report (issue 5 note).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import gc
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import can
+
+from plant_emulator.emulator import Emulator
+from plant_emulator.scenario import load_scenario
+from tcu_service.codec import CanCodec
+from tcu_service.node import TcuNode
+from tcu_service.ticker import LatenessStats, Ticker
+
+
+def _q(xs: list[float], p: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(p * (len(s) - 1) + 0.5))]
+
+
+class FrameSource:
+    """Lockstep emulator: frames the TCU receives for each 10 ms cycle, restarting the scenario."""
+
+    def __init__(self, codec: CanCodec, scenario: str = "upshift_1_2") -> None:
+        self.codec = codec
+        self.scenario = load_scenario(scenario)
+        self._new()
+
+    def _new(self) -> None:
+        self.emu = Emulator(self.scenario, self.codec)
+        self.k = 0
+        self.pending: list[can.Message] = []
+
+    def cycle(self, tcu_frames: list[can.Message]) -> tuple[float, list[can.Message]]:
+        """Advance 10 ms; returns (t, frames for the TCU)."""
+        if self.k >= int(self.scenario.duration_s * 1000) - 10:
+            self._new()
+            return -1.0, []
+        for m in tcu_frames:
+            self.emu.on_message(m, self.k / 1000)
+        out: list[can.Message] = []
+        for _ in range(10):
+            out += self.emu.step(self.k / 1000)
+            self.k += 1
+        return self.k / 1000, out
+
+
+def bench_compute(cycles: int, controller: str) -> dict[str, float]:
+    codec = CanCodec()
+    src = FrameSource(codec)
+    bus = can.Bus(interface="virtual", channel=f"bench-{os.getpid()}")
+    node = TcuNode(codec, controller=controller)
+    compute, with_send = [], []
+    frames: list[can.Message] = []
+    t_off = 0.0
+    perf = time.perf_counter
+    try:
+        for _ in range(cycles):
+            t, rx = src.cycle(frames)
+            if t < 0:  # scenario restarted: new TCU too (fresh start-up), time continues
+                node = TcuNode(codec, controller=controller)
+                t_off += 10.0
+                frames = []
+                continue
+            t += t_off
+            a = perf()
+            for m in rx:
+                node.on_message(m, t)
+            frames = node.step(t)
+            b = perf()
+            for f in frames:
+                bus.send(f)
+            c = perf()
+            compute.append((b - a) * 1e6)
+            with_send.append((c - a) * 1e6)
+    finally:
+        bus.shutdown()
+    return {"cycles": len(compute), "compute_median_us": _q(compute, 0.5), "compute_p99_us": _q(compute, 0.99),
+            "compute_max_us": max(compute), "with_send_median_us": _q(with_send, 0.5),
+            "with_send_p99_us": _q(with_send, 0.99), "with_send_max_us": max(with_send)}
+
+
+async def _ticker_run(cycles: int, controller: str, mode: str) -> dict[str, float]:
+    loop = asyncio.get_running_loop()
+    codec = CanCodec()
+    src = FrameSource(codec)
+    # pre-generate the input frames so the emulator does not run inside the measured loop
+    inputs: list[tuple[float, list[can.Message]]] = []
+    frames: list[can.Message] = []
+    probe = TcuNode(codec, controller=controller)
+    while len(inputs) < min(cycles, 340):
+        t, rx = src.cycle(frames)
+        if t < 0:
+            break
+        inputs.append((t, rx))
+        for m in rx:
+            probe.on_message(m, t)
+        frames = probe.step(t)
+    bus = can.Bus(interface="virtual", channel=f"bench-tick-{os.getpid()}")
+    node = TcuNode(codec, controller=controller)
+    stats = LatenessStats()
+    done = loop.create_future()
+    work_us: list[float] = []
+    state = {"k": 0, "t_off": 0.0}
+
+    def on_tick(tick) -> None:
+        a = time.perf_counter()
+        nonlocal node
+        k = state["k"]
+        i = k % len(inputs)
+        if i == 0 and k:
+            node = TcuNode(codec, controller=controller)  # re-run the scenario (pre-built design cache)
+            state["t_off"] += 10.0
+        t, rx = inputs[i]
+        t += state["t_off"]
+        for m in rx:
+            node.on_message(m, t)
+        for f in node.step(t):
+            bus.send(f)
+        stats.add(tick)
+        work_us.append((time.perf_counter() - a) * 1e6)
+        state["k"] = k + 1
+        if state["k"] >= cycles and not done.done():
+            done.set_result(None)
+
+    gc.collect()
+    gc.freeze()
+    ticker = Ticker(loop, 0.010, on_tick, mode=mode)
+    ticker.start()
+    try:
+        await asyncio.wait_for(done, cycles * 0.010 * 2 + 30.0)
+    finally:
+        ticker.stop()
+        bus.shutdown()
+        gc.unfreeze()
+    s = stats.summary()
+    s.update(ticker=ticker.mode, work_median_us=_q(work_us, 0.5), work_p99_us=_q(work_us, 0.99))
+    return s
+
+
+def bench_ticker(cycles: int, controller: str, mode: str, load: bool) -> dict[str, float]:
+    hog = None
+    if load:
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        time.sleep(0.5)
+    try:
+        res = asyncio.run(_ticker_run(cycles, controller, mode))
+    finally:
+        if hog is not None:
+            os.kill(hog.pid, signal.SIGKILL)
+            hog.wait()
+    res["load"] = "one CPU-bound process" if load else "idle"
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--cycles", type=int, default=3000, help="ticker cycles (default 3000 = 30 s)")
+    p.add_argument("--long", action="store_true", help="60000 ticker cycles = 10 minutes")
+    p.add_argument("--compute-cycles", type=int, default=3000)
+    p.add_argument("--load", action="store_true", help="also run the ticker with one CPU-bound process")
+    p.add_argument("--ticker", default="auto", choices=("auto", "timerfd", "call_at", "hybrid"))
+    p.add_argument("--controller", default="hinf", choices=("hinf", "pd"))
+    p.add_argument("--fifo", action="store_true", help="run with SCHED_FIFO priority 50 (needs CAP_SYS_NICE)")
+    p.add_argument("--skip-compute", action="store_true")
+    p.add_argument("--skip-idle", action="store_true", help="with --load: only the loaded ticker run")
+    p.add_argument("--json", metavar="FILE")
+    args = p.parse_args(argv)
+    cycles = 60000 if args.long else args.cycles
+    if args.fifo:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        except (PermissionError, OSError, AttributeError) as exc:
+            print(f"SCHED_FIFO not available: {exc}", file=sys.stderr)
+            return 2
+    results: dict[str, object] = {"python": sys.version.split()[0], "cpus": os.cpu_count(), "fifo": args.fifo}
+    if not args.skip_compute:
+        r = bench_compute(args.compute_cycles, args.controller)
+        results["compute"] = r
+        print(f"compute ({r['cycles']} cycles, {args.controller}): median {r['compute_median_us']:.0f} µs, "
+              f"p99 {r['compute_p99_us']:.0f} µs, max {r['compute_max_us']:.0f} µs; "
+              f"with 5 sends: median {r['with_send_median_us']:.0f} µs, p99 {r['with_send_p99_us']:.0f} µs",
+              flush=True)
+    runs = ([] if args.skip_idle else [False]) + ([True] if args.load else [])
+    for load in runs:
+        r = bench_ticker(cycles, args.controller, args.ticker, load)
+        results["ticker_load" if load else "ticker_idle"] = r
+        print(f"ticker {r['ticker']} {r['load']} ({r['n']} ticks): lateness p50 {r['p50_ms']:.3f} ms, "
+              f"p99 {r['p99_ms']:.3f} ms, max {r['max_ms']:.3f} ms, missed {r['missed']}; "
+              f"work median {r['work_median_us']:.0f} µs", flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,102 @@
+"""The TCU's only module that names RX signals (DESIGN §1.2): supervisor snapshot → ``TcuInputs``.
+
+Converts CAN units to SI (rpm → rad/s, km/h → m/s and wheel rad/s, ms → s) and attaches the
+per-message validity computed from the :class:`tcu_service.supervision.RxSupervisor` snapshot.
+Values of an invalid message are the last valid ones (the supervisor only publishes OK frames).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+from tcu_service.calibration import NOMINAL, Calibration
+from tcu_service.supervision import MessageStatus, RxSupervisor
+from tcu_service.types import INVALID, VALID, InputValidity, TcuInputs
+
+HCU_REQUEST = "HCU_Request"
+EMS_ENGINE = "EMS_Engine"
+MCU_MOTOR = "MCU_Motor"
+ESC_WHEEL_SPEEDS = "ESC_WheelSpeeds"
+CAS_CLUTCH = "CAS_Clutch"
+TSS_SHAFTS = "TSS_Shafts"
+
+#: Messages the TCU consumes; all of them are required inputs (DESIGN §4.2).
+RX_MESSAGES: tuple[str, ...] = (HCU_REQUEST, EMS_ENGINE, MCU_MOTOR, ESC_WHEEL_SPEEDS, CAS_CLUTCH, TSS_SHAFTS)
+
+RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+KMH_TO_M_S = 1.0 / 3.6
+#: An invalid message counts as an E2E fault (not a timeout) if a frame of it failed a check
+#: (CRC, counter, length, range) within this window; the E2E_SM window is 5 frames = 50 ms.
+E2E_ERROR_WINDOW_S = 0.05
+
+_EMPTY: Mapping[str, float] = {}
+
+
+def validity(status: MessageStatus, t_s: float, last_error_s: float | None) -> InputValidity:
+    """Validity of one message at ``t_s`` (see :class:`tcu_service.types.InputValidity`).
+
+    ``last_error_s`` is the arrival time of the last frame of the message that failed a check;
+    it tells an E2E fault (frames arrive, but bad) from a timeout (no frames).
+    """
+    if status.valid:
+        return VALID
+    times = [x for x in (status.rx_time_s, status.last_valid_time_s) if x is not None]
+    stale = t_s - min(times) if times else math.inf
+    e2e = last_error_s is not None and t_s - last_error_s < E2E_ERROR_WINDOW_S
+    if not status.ever_valid and not times and not e2e:
+        return INVALID
+    return InputValidity(valid=False, ever_valid=status.ever_valid, stale_s=max(stale, 0.0), e2e_fault=e2e)
+
+
+def read_inputs(
+    supervisor: RxSupervisor,
+    t_s: float,
+    last_error_s: Mapping[str, float] | None = None,
+    cal: Calibration = NOMINAL,
+) -> TcuInputs:
+    """Snapshot the supervisor at ``t_s`` into a frozen :class:`TcuInputs` (SI units).
+
+    ``last_error_s``: per RX message name, arrival time of its last frame that failed a check.
+    """
+    last_error_s = last_error_s or {}
+    st = {name: supervisor.status(name) for name in RX_MESSAGES}
+    v = {name: validity(s, t_s, last_error_s.get(name)) for name, s in st.items()}
+    hcu = st[HCU_REQUEST].values or _EMPTY
+    ems = st[EMS_ENGINE].values or _EMPTY
+    mcu = st[MCU_MOTOR].values or _EMPTY
+    esc = st[ESC_WHEEL_SPEEDS].values or _EMPTY
+    cas = st[CAS_CLUTCH].values or _EMPTY
+    tss = st[TSS_SHAFTS].values or _EMPTY
+    wheel_kmh = 0.25 * (
+        esc.get("WheelSpeedFL", 0.0) + esc.get("WheelSpeedFR", 0.0)
+        + esc.get("WheelSpeedRL", 0.0) + esc.get("WheelSpeedRR", 0.0)
+    )
+    vehicle_speed = wheel_kmh * KMH_TO_M_S
+    return TcuInputs(
+        target_gear=int(hcu.get("TargetGear", 0)),
+        driver_torque_nm=float(hcu.get("DriverTorqueDemand", 0.0)),
+        inertia_time_target_s=float(hcu.get("InertiaPhaseTimeTarget", 0.0)) / 1000.0,
+        engine_speed_rad_s=float(ems.get("EngineSpeed", 0.0)) * RPM_TO_RAD_S,
+        engine_torque_nm=float(ems.get("EngineTorqueActual", 0.0)),
+        motor_speed_rad_s=float(mcu.get("MotorSpeed", 0.0)) * RPM_TO_RAD_S,
+        motor_torque_nm=float(mcu.get("MotorTorqueActual", 0.0)),
+        motor_torque_limit_nm=float(mcu.get("MotorTorqueLimit", 0.0)),
+        wheel_speed_rad_s=vehicle_speed / cal.wheel_radius_m,
+        vehicle_speed_m_s=vehicle_speed,
+        clutch1_position_mm=float(cas.get("Clutch1Position", 0.0)),
+        clutch2_position_mm=float(cas.get("Clutch2Position", 0.0)),
+        clutch1_fault=bool(cas.get("Clutch1Fault", 0)),
+        clutch2_fault=bool(cas.get("Clutch2Fault", 0)),
+        shaft1_speed_rad_s=float(tss.get("InputShaft1Speed", 0.0)) * RPM_TO_RAD_S,
+        shaft2_speed_rad_s=float(tss.get("InputShaft2Speed", 0.0)) * RPM_TO_RAD_S,
+        shaft1_gear=int(tss.get("Shaft1Gear", 0)),
+        shaft2_gear=int(tss.get("Shaft2Gear", 0)),
+        hcu_validity=v[HCU_REQUEST],
+        engine_validity=v[EMS_ENGINE],
+        motor_validity=v[MCU_MOTOR],
+        wheels_validity=v[ESC_WHEEL_SPEEDS],
+        clutch_validity=v[CAS_CLUTCH],
+        shafts_validity=v[TSS_SHAFTS],
+        e2e_error_count=supervisor.counters().e2e_errors,
+    )

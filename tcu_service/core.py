@@ -1,0 +1,455 @@
+"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (DESIGN §1.2, §3.3, §4.2).
+
+Composes the reaction ladder (:mod:`tcu_service.reactions`), the shift sequencer
+(:mod:`tcu_service.sequencer`), the output-torque observer, the inertia-phase controller
+(:class:`tcu_service.control.inertia.InertiaPhaseControl`, H∞ or PD) and the calibrated clutch map.
+No asyncio, no python-can, no clock: time is the argument. The output guard is *not* part of the
+controller (:mod:`tcu_service.guard`); the node applies it to what this returns.
+
+Commands per phase (clutch k drives input shaft k: odd gears on 1, even on 2):
+
+* start-up (inputs never all valid yet): FIXED_GEAR, both clutches open (0 mm), no torque
+  intervention, synchronizers held where TSS reports them (no ``TCU_GearCmd`` at all while TSS is
+  not valid). The same wait is re-entered when the whole rest bus is lost outside a shift.
+* FIXED_GEAR(n): engaged clutch clamped with margin — position for
+  ``min(capacity, max(clamp_factor·max(|T_demand|, |T_in|), clamp_floor))`` — other clutch open,
+  idle shaft in neutral, no intervention.
+* PRESELECT: gear n+1 commanded on the idle shaft, wait for TSS to report it (time-out → abort,
+  ``FaultActuator``, not retried until the HCU target changes).
+* TORQUE_PHASE (``torque_phase_s``): ratio r = 0→1; on-coming clutch torque ``r·T_o,pre/i_on``,
+  input torque raised by the motor so the output torque stays at its pre-shift value (no torque
+  hole, see ``_handover_torques``), off-going clutch capacity ``(1 − r)·T_clamp`` (above its load,
+  which falls to zero exactly at r = 1);
+  then hold until CAS measures the off-going clutch below the kiss point (≤ ``release_settle_s``),
+  so the speed change starts together with the inertia-phase references (actuator lag ≈ 25 ms).
+* INERTIA_PHASE: ``InertiaPhaseControl.start`` with the torques commanded at the end of the torque
+  phase (bumpless), then ``step`` every cycle until ``done``; off-going clutch fully open.
+* LOCKUP (``lockup_s``): on-coming clutch ramped to the clamp position in ``lockup_clamp_s``,
+  input torque returned smoothly (cosine blend) to the driver demand, then intervention off;
+  off-going shaft to neutral.
+
+Motor request = requested input torque − actual engine torque (the guard clips it to the MCU limit
+and slew-limits it). Only power-on upshifts n → n+1 (n = 1..5) are built; anything else sets
+``ShiftRefused`` while it is requested.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+from dataclasses import dataclass, replace
+
+from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
+from tcu_service.control.clutchmap import ClutchMap
+from tcu_service.control.inertia import InertiaPhaseControl
+from tcu_service.control.observer import OutputTorqueObserver
+from tcu_service.reactions import ReactionLadder, Reactions
+from tcu_service.sequencer import SequencerTiming, ShiftSequencer
+from tcu_service.types import ControllerMode, ShiftPhase, TcuInputs, TcuOutputs
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """Tuning of the core outside the inertia-phase controller."""
+
+    ts_s: float = 0.01
+    clamp_factor: float = 1.5  # engaged clutch: capacity ≥ 1.5 × required torque
+    clamp_floor_nm: float = 60.0
+    torque_phase_assist: float = 1.0  # cap of the motor's torque-phase assist, × driver demand
+    min_shift_torque_nm: float = 10.0  # power-on upshifts only
+    default_inertia_time_s: float = 0.40
+    # The speed change, as a calibration engineer measures it (off-going clutch letting go → on-coming
+    # slip below 10 rpm), lasts longer than the slip reference: the off-going clutch lets go ≈ 30 ms
+    # before the reference starts (actuator lag behind the release command) and the lock-up clamp
+    # closes the last few rpm ≈ 35 ms after it ends (measured on upshift_1_2 in the bench). The
+    # reference is shortened by this lead so the *measured* inertia phase meets the HCU's target.
+    inertia_time_lead_s: float = 0.06
+    # Off-going clutch capacity floor during the handover, × its quasi-static load T_in − T_c,on.
+    # 0 = off: the ramp alone. In a power-on upshift the accelerating engine's inertia torque
+    # (J_in ω̇_in ≈ 28 N·m on upshift_1_2) relieves the off-going clutch, whose real load falls to 0 at
+    # r = 1; holding 1.2 × the quasi-static load kept it stuck into the speed change (bench: torque
+    # RMS error 31 → 114 N·m, peak jerk 6.1 → 7.0 m/s³), so it is off by default.
+    handover_hold_margin: float = 0.0
+    min_inertia_reference_s: float = 0.15
+    locked_slip_rad_s: float = 1.5  # |ω_in − ω_shaft| below this: that clutch is taken as stuck
+    observer_measured_clutch: bool = True  # observer input: map(measured position), not the command
+
+
+@functools.lru_cache(maxsize=4)
+def _observer_templates(cal: Calibration, ts_s: float) -> dict[int, OutputTorqueObserver]:
+    """Fresh observers per gear pair with every mode (None, from, to) computed (pole placement
+    costs 15–60 ms each: done once per calibration, copied per controller)."""
+    templates = {g: OutputTorqueObserver(cal, ts_s, g, g + 1) for g in range(1, GEAR_COUNT)}
+    for g, obs in templates.items():
+        for locked in (None, g, g + 1):
+            obs._mode(locked)  # noqa: SLF001 - warm the observer's own mode cache
+    return templates
+
+
+def _smooth(x: float) -> float:
+    """Cosine blend 0 → 1 with zero slope at both ends."""
+    x = min(1.0, max(0.0, x))
+    return 0.5 - 0.5 * math.cos(math.pi * x)
+
+
+class TcuController:
+    """The TCU's pure control core.
+
+    Parameters
+    ----------
+    cal : Calibration
+        The TCU's calibration (nominal, never the plant's truth).
+    kind : {"hinf", "pd"}
+        Inertia-phase feedback law.
+    ff_error : float
+        Feed-forward error (feed-forward scaled by ``1 − ff_error``).
+    config, timing : optional tuning.
+    ladder : ReactionLadder, optional
+        The reaction ladder; the node reports bus events to it (``controller.ladder``).
+    """
+
+    def __init__(self, cal: Calibration = NOMINAL, kind: str = "hinf", ff_error: float = 0.0, *,
+                 config: CoreConfig | None = None, timing: SequencerTiming | None = None,
+                 ladder: ReactionLadder | None = None) -> None:
+        self.cal = cal
+        self.mode = ControllerMode.from_kind(kind)
+        self.ff_error = float(ff_error)
+        if not 0.0 <= self.ff_error < 1.0:
+            raise ValueError(f"ff_error must be in [0, 1), got {ff_error}")
+        self.config = config or CoreConfig()
+        self.ladder = ladder or ReactionLadder(cal)
+        self.seq = ShiftSequencer(timing)
+        self.clutch_map = ClutchMap(cal.clutch)
+        ts = self.config.ts_s
+        # one observer per gear pair (its J_t), all modes precomputed so no cycle pays for it
+        self._observers = {g: copy.deepcopy(obs) for g, obs in _observer_templates(cal, ts).items()}
+        if self.mode is ControllerMode.HINF:  # fill the design cache (≈60 ms per shift)
+            for g in range(1, GEAR_COUNT):
+                InertiaPhaseControl(cal, g, g + 1, "hinf", self.ff_error, ts_s=ts)
+        self.ipc: InertiaPhaseControl | None = None
+        self._obs_pair: int | None = None
+        self._torque_est = 0.0
+        self._clock = 0.0  # shift clock: stops while a shift holds on invalid inputs
+        self._t_prev: float | None = None
+        # commands of the previous cycle (the observer needs the torque applied over the interval)
+        self._cmd_input_torque = 0.0
+        self._cmd_clutch = {1: 0.0, 2: 0.0}
+        self._clamp_at_handover = 0.0
+        self._output_torque_pre = 0.0  # output-torque estimate when the torque phase starts
+        self._lockup_from_torque = 0.0
+        self._lockup_from_mm = 0.0
+        self._slip_ref = 0.0
+        self._torque_ref = 0.0
+        self._last: TcuOutputs | None = None
+        self._was_started = False
+
+    # ------------------------------------------------------------------ helpers
+    def clamp_torque_nm(self, inputs: TcuInputs) -> float:
+        """Torque the engaged clutch is clamped for: margin × required, floored, ≤ capacity."""
+        c = self.config
+        need = max(abs(inputs.driver_torque_nm), abs(inputs.input_torque_nm))
+        return min(self.clutch_map.capacity_nm, max(c.clamp_factor * need, c.clamp_floor_nm))
+
+    def _handover_torques(self, inputs: TcuInputs, from_gear: int, to_gear: int, ratio: float) -> tuple[float, float]:
+        """Torque-phase ramps ``(T_in, T_c,on)`` at handover ratio ``r``, keeping ``T_o`` constant.
+
+        While the off-going clutch is stuck, ``T_o = i_off (T_in − T_c,on − J_in ω̇_in) + i_on T_c,on``.
+        With the on-coming clutch ramped to ``T_c,on = r·T_o,pre / i_on`` (so the output torque is
+        unchanged when the off-going clutch lets go) the motor must raise the input torque to
+        ``T_in = T_d + r·(T_o,pre / i_on)(1 − i_on / i_off)`` — the off-going clutch torque then falls
+        to zero exactly at ``r = 1`` and the engine keeps its acceleration: no torque hole, no step.
+        (Ramping the assist on the clutch torque *measured* by CAS instead was tried: the assist then
+        lags the release and the output torque dips by ≈ 120 N·m at release — peak jerk 7.9 vs 5.2.)
+        The assist is capped at ``torque_phase_assist × |T_d|``.
+        """
+        t_d = inputs.driver_torque_nm
+        i_off, i_on = self.cal.overall_ratio(from_gear), self.cal.overall_ratio(to_gear)
+        t_on_end = self._output_torque_pre / i_on if self._output_torque_pre > 0.0 else t_d
+        assist = min(t_on_end * (1.0 - i_on / i_off), self.config.torque_phase_assist * abs(t_d))
+        t_in = t_d + ratio * assist
+        # the on-coming clutch never carries more than is put in: T_c,on > T_in would already pull
+        # the engine down (start the speed change) against the still-stuck off-going clutch
+        return t_in, ratio * min(t_on_end, t_in)
+
+    def _position(self, torque_nm: float) -> float:
+        return self.clutch_map.position_mm(torque_nm)
+
+    def _motor_limit(self, inputs: TcuInputs) -> float:
+        return max(0.0, min(inputs.motor_torque_limit_nm, self.cal.motor_torque_max_nm))
+
+    @staticmethod
+    def _detect_gear(inputs: TcuInputs) -> int:
+        """Gear carrying the torque at start-up: the engaged gear whose shaft turns with the input."""
+        engaged = [s for s in (1, 2) if inputs.shaft_gear(s) != 0]
+        if not engaged:
+            return 0
+        best = min(engaged, key=lambda s: (abs(inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(s)),
+                                            -inputs.clutch_position_mm(s)))
+        return inputs.shaft_gear(best)
+
+    def _slip(self, inputs: TcuInputs, gear: int) -> float:
+        if gear == 0:
+            return 0.0
+        return inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(Calibration.shaft_of_gear(gear))
+
+    def _output_speed(self, inputs: TcuInputs, gear: int) -> float:
+        return inputs.shaft_speed_rad_s(Calibration.shaft_of_gear(gear)) / self.cal.overall_ratio(gear)
+
+    def _clutch_torque(self, inputs: TcuInputs, clutch: int) -> float:
+        """Slipping clutch torque for the observer: the calibrated map at the *measured* position
+        when CAS is valid (the actuator lags its command by ≈ 25 ms), else the last command."""
+        if self.config.observer_measured_clutch and inputs.clutch_validity.valid:
+            return self.clutch_map.torque_nm(inputs.clutch_position_mm(clutch))
+        return self._cmd_clutch[clutch]
+
+    def _observe(self, inputs: TcuInputs) -> float:
+        """Run the output-torque observer for this cycle (held while its inputs are invalid)."""
+        seq = self.seq
+        gear = seq.current_gear
+        if gear == 0 or not (inputs.wheels_validity.valid and inputs.shafts_validity.valid
+                             and inputs.engine_validity.valid and inputs.motor_validity.valid):
+            return self._torque_est
+        plan = seq.plan
+        pair = plan.from_gear if plan is not None else min(gear, GEAR_COUNT - 1)
+        obs = self._observers[pair]
+        w_w = inputs.wheel_speed_rad_s
+        road_load = self.cal.road_load_torque_nm(w_w)
+        t_in = inputs.input_torque_nm
+        if seq.phase in (ShiftPhase.TORQUE_PHASE, ShiftPhase.INERTIA_PHASE) and plan is not None:
+            i_off, i_on = self.cal.overall_ratio(plan.from_gear), self.cal.overall_ratio(plan.to_gear)
+            t_on = self._clutch_torque(inputs, plan.on_shaft)
+            off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
+            if seq.phase is ShiftPhase.TORQUE_PHASE and abs(off_slip) < self.config.locked_slip_rad_s:
+                # off-going clutch still stuck: the input inertia moves with the output shaft
+                w_o = self._output_speed(inputs, plan.from_gear)
+                tau, locked = i_off * (t_in - t_on) + i_on * t_on, plan.from_gear
+            else:  # both clutches slip (release, inertia phase): torques from the measured positions
+                w_o = self._output_speed(inputs, plan.to_gear)
+                tau, locked = i_off * self._clutch_torque(inputs, plan.off_shaft) + i_on * t_on, None
+        else:
+            w_o = self._output_speed(inputs, gear)
+            tau, locked = self.cal.overall_ratio(gear) * t_in, gear
+        if pair != self._obs_pair:
+            guess = self._torque_est if self._obs_pair is not None else tau
+            obs.reset(w_o, w_w, guess)
+            self._obs_pair = pair
+        self._torque_est = obs.update(w_o, w_w, tau, road_load, locked_gear=locked)
+        return self._torque_est
+
+    # ------------------------------------------------------------------ outputs
+    def _outputs(self, inputs: TcuInputs, r: Reactions, *, clutch: dict[int, float], positions: dict[int, float],
+                 gears: dict[int, int], input_torque: float | None, refused: bool = False,
+                 actuator: bool = False, slip_gear: int = 0) -> TcuOutputs:
+        """Assemble ``TcuOutputs``; ``input_torque`` None = no torque intervention."""
+        active = input_torque is not None
+        if active:
+            motor = input_torque - inputs.engine_torque_nm
+            self._cmd_input_torque = input_torque
+        else:
+            motor = inputs.motor_torque_nm  # tracked, so the next intervention starts bumpless
+            self._cmd_input_torque = inputs.input_torque_nm
+        self._cmd_clutch = dict(clutch)
+        faults = r.faults
+        if refused or actuator:
+            faults = replace(faults, shift_refused=faults.shift_refused or refused,
+                             actuator=faults.actuator or actuator)
+        out = TcuOutputs(
+            phase=self.seq.phase,
+            controller_mode=self.mode,
+            current_gear=self.seq.current_gear,
+            target_gear=self.seq.target_gear,
+            motor_torque_request_nm=motor,
+            torque_intervention=active,
+            clutch1_target_mm=positions[1],
+            clutch2_target_mm=positions[2],
+            shaft1_gear_target=gears[1],
+            shaft2_gear_target=gears[2],
+            faults=faults,
+            cycle_overruns=r.cycle_overruns,
+            e2e_error_count=inputs.e2e_error_count,
+            slip_estimate_rad_s=self._slip(inputs, slip_gear),
+            slip_reference_rad_s=self._slip_ref,
+            output_torque_estimate_nm=self._torque_est,
+            output_torque_reference_nm=self._torque_ref,
+            input_torque_request_nm=self._cmd_input_torque,
+            clutch1_torque_cmd_nm=clutch[1],
+            clutch2_torque_cmd_nm=clutch[2],
+            safe_reason=r.safe_reason,
+        )
+        self._last = out
+        return out
+
+    def _safe(self, inputs: TcuInputs, r: Reactions) -> TcuOutputs:
+        if self.seq.phase is not ShiftPhase.SAFE_STATE:
+            self.seq.enter_safe_state(self._clock)
+            self.ipc = None
+        self._slip_ref = 0.0
+        self._torque_ref = self._torque_est
+        out = self._outputs(inputs, r, clutch={1: 0.0, 2: 0.0}, positions={1: 0.0, 2: 0.0},
+                            gears={1: inputs.shaft1_gear, 2: inputs.shaft2_gear}, input_torque=None)
+        return replace(out, motor_torque_request_nm=0.0, target_gear=out.current_gear)
+
+    def _waiting(self, inputs: TcuInputs, r: Reactions) -> TcuOutputs:
+        """Start-up: inputs never all valid yet — clutches open, no intervention; the gear command
+        is sent only while TSS is valid (then it holds the measured gears), never a guess."""
+        out = self._outputs(inputs, r, clutch={1: 0.0, 2: 0.0}, positions={1: 0.0, 2: 0.0},
+                            gears={1: inputs.shaft1_gear, 2: inputs.shaft2_gear}, input_torque=None)
+        if not inputs.shafts_validity.valid:
+            out = replace(out, gear_command_known=False)
+            self._last = out
+        return out
+
+    def _fixed(self, inputs: TcuInputs, r: Reactions, refused: bool, actuator: bool) -> TcuOutputs:
+        g = self.seq.current_gear
+        clutch = {1: 0.0, 2: 0.0}
+        positions = {1: 0.0, 2: 0.0}
+        gears = {1: 0, 2: 0}
+        if g != 0:
+            s = Calibration.shaft_of_gear(g)
+            clutch[s] = self.clamp_torque_nm(inputs)
+            positions[s] = self._position(clutch[s])
+            gears[s] = g
+        self._slip_ref = 0.0
+        self._torque_ref = self._torque_est
+        return self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears, input_torque=None,
+                             refused=refused, actuator=actuator, slip_gear=g)
+
+    # ------------------------------------------------------------------ step
+    def step(self, inputs: TcuInputs, t_s: float) -> TcuOutputs:
+        """One 10 ms cycle: reactions → observer → sequencer → commands (unguarded)."""
+        dt = self.config.ts_s if self._t_prev is None else max(0.0, t_s - self._t_prev)
+        self._t_prev = t_s
+        r = self.ladder.evaluate(inputs, t_s, shifting=self.seq.shifting)
+        if r.safe_state:
+            return self._safe(inputs, r)
+        if not r.started:
+            if self._was_started:  # rest bus lost outside a shift: forget the car, wait for it
+                self._was_started = False
+                self.seq.current_gear = 0
+                self._obs_pair = None
+            return self._waiting(inputs, r)
+        self._was_started = True
+        seq = self.seq
+        if seq.current_gear == 0 and seq.phase is ShiftPhase.FIXED_GEAR and inputs.shafts_validity.valid:
+            seq.current_gear = self._detect_gear(inputs)
+        self._observe(inputs)
+        if seq.shifting and not r.inputs_ok and self._last is not None:
+            # a shift in progress continues only with valid inputs: hold the last commands, stop
+            # the shift clock (the 100 ms rule of the ladder ends this in SAFE_STATE)
+            out = replace(self._last, faults=r.faults, cycle_overruns=r.cycle_overruns,
+                          e2e_error_count=inputs.e2e_error_count,
+                          output_torque_estimate_nm=self._torque_est)
+            self._last = out
+            return out
+        self._clock += dt
+        clock = self._clock
+
+        if seq.phase is ShiftPhase.FIXED_GEAR:
+            requested = inputs.target_gear
+            wants = seq.wants_shift(requested)
+            can_start = (wants and r.new_shift_allowed
+                         and inputs.driver_torque_nm >= self.config.min_shift_torque_nm)
+            if not can_start:
+                refused = requested != seq.current_gear
+                actuator = seq.blocked_target is not None and requested == seq.blocked_target
+                return self._fixed(inputs, r, refused, actuator)
+            plan = seq.start_shift(requested, clock)
+            target = inputs.inertia_time_target_s or self.config.default_inertia_time_s
+            duration = max(self.config.min_inertia_reference_s, target - self.config.inertia_time_lead_s)
+            self.ipc = InertiaPhaseControl(self.cal, plan.from_gear, plan.to_gear, self.mode.kind,
+                                           self.ff_error, ts_s=self.config.ts_s, duration_s=duration)
+
+        plan = seq.plan
+        assert plan is not None
+        if seq.phase is ShiftPhase.PRESELECT:
+            if inputs.shaft_gear(plan.on_shaft) == plan.to_gear:
+                self._clamp_at_handover = self.clamp_torque_nm(inputs)
+                self._output_torque_pre = self._torque_est
+                seq.preselect_confirmed(clock)
+            elif seq.preselect_timed_out(clock):
+                seq.abort(clock)
+                self.ipc = None
+                return self._fixed(inputs, r, refused=True, actuator=True)
+            else:
+                out = self._fixed(inputs, r, refused=False, actuator=False)
+                gears = {plan.off_shaft: plan.from_gear, plan.on_shaft: plan.to_gear}
+                out = replace(out, shaft1_gear_target=gears[1], shaft2_gear_target=gears[2],
+                              slip_estimate_rad_s=self._slip(inputs, plan.to_gear))
+                self._last = out
+                return out
+
+        gears = {plan.off_shaft: plan.from_gear, plan.on_shaft: plan.to_gear}
+        if seq.phase is ShiftPhase.TORQUE_PHASE:
+            ratio = seq.torque_phase_ratio(clock)
+            t_in, t_on = self._handover_torques(inputs, plan.from_gear, plan.to_gear, ratio)
+            # the actuators lag their targets (≈ 25 ms + rate limit): after the ramps, hold until
+            # the off-going clutch is *measured* below the kiss point, so the speed change starts
+            # together with the inertia-phase references (bounded by release_settle_s)
+            released = inputs.clutch_position_mm(plan.off_shaft) <= self.cal.clutch.kiss_point_mm
+            settled = released or seq.elapsed(clock) >= seq.timing.torque_phase_s + seq.timing.release_settle_s
+            if ratio < 1.0 or not settled:
+                # off-going capacity: the ramp, but never below what it carries quasi-statically
+                # (with margin), so it cannot slip before the handover is complete
+                hold = self.config.handover_hold_margin * max(0.0, t_in - t_on)
+                clutch = {plan.on_shaft: t_on,
+                          plan.off_shaft: max((1.0 - ratio) * self._clamp_at_handover, hold)}
+                positions = {k: self._position(v) for k, v in clutch.items()}
+                self._slip_ref = self._slip(inputs, plan.to_gear)
+                self._torque_ref = self._torque_est
+                return self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
+                                     input_torque=t_in, slip_gear=plan.to_gear)
+            assert self.ipc is not None
+            self.ipc.start(clock, self._slip(inputs, plan.to_gear), self._torque_est, t_in, t_on,
+                           self.cal.road_load_torque_nm(inputs.wheel_speed_rad_s),
+                           driver_input_torque_nm=inputs.driver_torque_nm)
+            seq.torque_handover_done(clock)
+
+        if seq.phase is ShiftPhase.INERTIA_PHASE:
+            assert self.ipc is not None
+            limit = self._motor_limit(inputs)
+            cmd = self.ipc.step(clock, self._slip(inputs, plan.to_gear), self._torque_est,
+                                inputs.engine_torque_nm + limit, inputs.engine_torque_nm - limit,
+                                self.clutch_map.capacity_nm)
+            self._slip_ref = cmd.slip_ref_rad_s
+            self._torque_ref = cmd.output_torque_ref_nm
+            clutch = {plan.on_shaft: cmd.oncoming_clutch_torque_nm, plan.off_shaft: 0.0}
+            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm), plan.off_shaft: 0.0}
+            if not cmd.done:
+                return self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
+                                     input_torque=cmd.input_torque_nm, slip_gear=plan.to_gear)
+            self._lockup_from_torque = cmd.input_torque_nm
+            self._lockup_from_mm = positions[plan.on_shaft]
+            self.ipc = None
+            seq.lockup(clock)
+
+        # LOCKUP
+        timing = seq.timing
+        e = seq.elapsed(clock)
+        clamp_t = self.clamp_torque_nm(inputs)
+        clamp_mm = self._position(clamp_t)
+        a = min(1.0, e / timing.lockup_clamp_s) if timing.lockup_clamp_s > 0 else 1.0
+        on_mm = self._lockup_from_mm + a * (clamp_mm - self._lockup_from_mm)
+        b = _smooth(e / timing.lockup_s) if timing.lockup_s > 0 else 1.0
+        t_in = self._lockup_from_torque + b * (inputs.driver_torque_nm - self._lockup_from_torque)
+        gears = {plan.off_shaft: 0, plan.on_shaft: plan.to_gear}
+        self._slip_ref = 0.0
+        self._torque_ref = self._torque_est
+        if seq.lockup_done(clock):
+            seq.finish(clock)
+            return self._fixed(inputs, r, refused=False, actuator=False)
+        return self._outputs(inputs, r, clutch={plan.on_shaft: self.clutch_map.torque_nm(on_mm), plan.off_shaft: 0.0},
+                             positions={plan.on_shaft: on_mm, plan.off_shaft: 0.0}, gears=gears,
+                             input_torque=t_in, slip_gear=plan.to_gear)
+
+    # ------------------------------------------------------------------ introspection
+    @property
+    def phase(self) -> ShiftPhase:
+        return self.seq.phase
+
+    @property
+    def last_outputs(self) -> TcuOutputs | None:
+        return self._last
+
+
+__all__ = ["CoreConfig", "TcuController"]

@@ -1,0 +1,143 @@
+"""``TcuNode``: the TCU side of the node protocol (docs/ARCHITECTURE.md). Owns no bus, no clock.
+
+``on_message(msg, t_s)`` feeds a received frame into the :class:`RxSupervisor`;
+``step(t_s)`` runs one 10 ms cycle — supervision tick, input snapshot (:mod:`tcu_service.carstate`),
+:class:`TcuController` step, :class:`OutputGuard`, encode the five TX frames
+(:mod:`tcu_service.tcucan`; four while the engaged gears are still unknown at start-up: no
+``TCU_GearCmd`` then) — and returns the frames to send now. The asyncio shell
+(:mod:`tcu_service.service`) and the lockstep bench call the same methods.
+
+Bus events go to the reaction ladder: ``report_send_error`` / ``report_send_ok`` (once per cycle
+whose sending failed / succeeded), ``report_overrun``; received own-ID frames that are not echoes
+of frames this node sent (``note_sent``) are intrusions → SAFE_STATE.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import can
+
+from tcu_service import carstate, tcucan
+from tcu_service.calibration import NOMINAL, Calibration
+from tcu_service.codec import CanCodec, E2ETransmitter
+from tcu_service.core import TcuController
+from tcu_service.guard import OutputGuard
+from tcu_service.supervision import FrameVerdict, RxSupervisor
+from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
+
+_CHECK_FAILURES = frozenset({FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR,
+                             FrameVerdict.REPEATED, FrameVerdict.WRONG_SEQUENCE})
+#: Inter-arrival monitor: this many frames of one input ID within one 10 ms cycle is a flood.
+FLOOD_FRAMES_PER_CYCLE = 3
+
+
+class TcuNode:
+    """The TCU as a bus node.
+
+    Parameters
+    ----------
+    codec : CanCodec, optional
+    cal : Calibration
+    controller : {"hinf", "pd"}
+    ff_error : float
+    """
+
+    def __init__(self, codec: CanCodec | None = None, cal: Calibration = NOMINAL, controller: str = "hinf",
+                 ff_error: float = 0.0) -> None:
+        self.codec = codec or CanCodec()
+        self.cal = cal
+        self.supervisor = RxSupervisor(self.codec, carstate.RX_MESSAGES,
+                                       own_tx_ids=[self.codec.spec(n).frame_id for n in tcucan.TX_MESSAGES])
+        self.controller = TcuController(cal, controller, ff_error)
+        self.guard = OutputGuard(cal)
+        self.tx = E2ETransmitter(self.codec)
+        self._rx_names = {self.codec.spec(n).frame_id: n for n in carstate.RX_MESSAGES}
+        self._last_error_s: dict[str, float] = {}
+        self._frames_this_cycle: dict[int, int] = {}
+        self.last_inputs: TcuInputs | None = None
+        self.last_outputs: TcuOutputs | None = None  # guarded, as sent
+        self.last_raw_outputs: TcuOutputs | None = None  # controller, before the guard
+        self.last_t_s: float | None = None
+        self.verdicts: dict[FrameVerdict, int] = {}
+
+    @property
+    def ladder(self):
+        return self.controller.ladder
+
+    # ------------------------------------------------------------------ node protocol
+    def on_message(self, msg: can.Message, t_s: float) -> None:
+        verdict = self.supervisor.on_message(msg, t_s)
+        self.verdicts[verdict] = self.verdicts.get(verdict, 0) + 1
+        if verdict is FrameVerdict.INTRUSION:
+            self.ladder.report_intrusion(t_s, msg.arbitration_id)
+            return
+        name = self._rx_names.get(msg.arbitration_id)
+        if name is None:
+            return
+        n = self._frames_this_cycle.get(msg.arbitration_id, 0) + 1
+        self._frames_this_cycle[msg.arbitration_id] = n
+        if n == FLOOD_FRAMES_PER_CYCLE:
+            self.ladder.report_timing(t_s)
+        if verdict in _CHECK_FAILURES:
+            self._last_error_s[name] = t_s
+
+    def step(self, t_s: float) -> list[can.Message]:
+        self.supervisor.tick(t_s)
+        self._frames_this_cycle.clear()
+        inputs = carstate.read_inputs(self.supervisor, t_s, self._last_error_s, self.cal)
+        raw = self.controller.step(inputs, t_s)
+        out = self.guard.apply(raw, inputs, t_s)
+        self.last_inputs, self.last_raw_outputs, self.last_outputs, self.last_t_s = inputs, raw, out, t_s
+        return self._encode(out, t_s)
+
+    def _encode(self, out: TcuOutputs, t_s: float) -> list[can.Message]:
+        frames = tcucan.create_frames(self.tx, out, t_s)
+        for f in frames:
+            self.supervisor.note_sent(f.arbitration_id, f.data)
+        return frames
+
+    # ------------------------------------------------------------------ bus events
+    def report_send_error(self, t_s: float) -> None:
+        self.ladder.report_send_error(t_s)
+
+    def report_send_ok(self) -> None:
+        self.ladder.report_send_ok()
+
+    def report_overrun(self, t_s: float, lateness_s: float = 0.0) -> None:
+        self.ladder.report_overrun(t_s, lateness_s)
+
+    # ------------------------------------------------------------------ shutdown
+    def safe_frames(self, t_s: float, reason: str = "shutdown") -> list[can.Message]:
+        """Frames commanding the SAFE_STATE outputs now (clutches open, intervention off)."""
+        self.ladder.trip(reason, t_s)
+        inputs = self.last_inputs or TcuInputs()
+        base = self.last_outputs or TcuOutputs(controller_mode=self.controller.mode)
+        out = self.guard.safe_outputs(replace(base, phase=ShiftPhase.SAFE_STATE, safe_reason=self.ladder.safe_reason),
+                                      inputs)
+        self.last_outputs = out
+        return self._encode(out, t_s)
+
+    # ------------------------------------------------------------------ tracing
+    @property
+    def debug(self) -> dict[str, float | int | str]:
+        """Last cycle's internals for traces (SI units)."""
+        out = self.last_outputs
+        if out is None:
+            return {}
+        return {
+            "shift_phase": out.phase.name,
+            "slip_ref_rad_s": out.slip_reference_rad_s,
+            "slip_est_rad_s": out.slip_estimate_rad_s,
+            "output_torque_ref_nm": out.output_torque_reference_nm,
+            "output_torque_est_nm": out.output_torque_estimate_nm,
+            "motor_torque_cmd_nm": out.motor_torque_request_nm,
+            "input_torque_cmd_nm": out.input_torque_request_nm,
+            "clutch1_position_cmd_mm": out.clutch1_target_mm,
+            "clutch2_position_cmd_mm": out.clutch2_target_mm,
+            "current_gear": out.current_gear,
+            "target_gear": out.target_gear,
+            "cycle_overruns": out.cycle_overruns,
+            "e2e_errors": out.e2e_error_count,
+            "safe_reason": out.safe_reason,
+        }

@@ -1,0 +1,109 @@
+"""The TCU's only module that names TX signals (DESIGN §1.2): ``create_<message>()`` → ``can.Message``.
+
+Each function encodes one frame with E2E protection through an
+:class:`tcu_service.codec.E2ETransmitter` (the alive counter advances per frame).
+
+* Commands (motor torque, clutch targets, gears) are **never** clamped here: the output guard
+  (:mod:`tcu_service.guard`) guarantees their range, and a value outside the DBC range raises
+  :class:`tcu_service.codec.EncodeRangeError` rather than being silently changed.
+* Status counters saturate at their DBC maximum (the DBC documents them as saturating).
+* Debug values are clamped to the DBC range of their signal (taken from ``codec.spec``), NaN → 0:
+  they are for logging and must never stop the command frames.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import can
+
+from tcu_service.codec import CanCodec, E2ETransmitter
+from tcu_service.types import TcuOutputs
+
+TCU_MOTOR_TORQUE_REQ = "TCU_MotorTorqueReq"
+TCU_CLUTCH_CMD = "TCU_ClutchCmd"
+TCU_GEAR_CMD = "TCU_GearCmd"
+TCU_STATUS = "TCU_Status"
+TCU_CONTROL_DEBUG = "TCU_ControlDebug"
+
+#: Messages the TCU sends every 10 ms, in sending order.
+TX_MESSAGES: tuple[str, ...] = (TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_GEAR_CMD, TCU_STATUS, TCU_CONTROL_DEBUG)
+
+
+@functools.lru_cache(maxsize=32)
+def _ranges(codec: CanCodec, name: str) -> dict[str, tuple[float, float]]:
+    """DBC ``[min|max]`` of every signal of ``name`` (cached per codec)."""
+    return {s.name: (s.minimum, s.maximum) for s in codec.spec(name).signals}
+
+
+def _clamp(value: float, lo: float, hi: float) -> float:
+    if value != value:  # NaN
+        return 0.0 if lo <= 0.0 <= hi else lo
+    return lo if value < lo else hi if value > hi else value
+
+
+def create_motor_torque_req(tx: E2ETransmitter, torque_nm: float, active: bool, t_s: float = 0.0) -> can.Message:
+    return tx.frame(TCU_MOTOR_TORQUE_REQ, {
+        "MotorTorqueRequest": torque_nm,
+        "TorqueInterventionActive": 1 if active else 0,
+    }, t_s)
+
+
+def create_clutch_cmd(tx: E2ETransmitter, clutch1_mm: float, clutch2_mm: float, t_s: float = 0.0) -> can.Message:
+    return tx.frame(TCU_CLUTCH_CMD, {
+        "Clutch1PositionTarget": clutch1_mm,
+        "Clutch2PositionTarget": clutch2_mm,
+    }, t_s)
+
+
+def create_gear_cmd(tx: E2ETransmitter, shaft1_gear: int, shaft2_gear: int, t_s: float = 0.0) -> can.Message:
+    return tx.frame(TCU_GEAR_CMD, {"Shaft1GearTarget": int(shaft1_gear), "Shaft2GearTarget": int(shaft2_gear)}, t_s)
+
+
+def create_status(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> can.Message:
+    r = _ranges(tx.codec, TCU_STATUS)
+    f = out.faults
+    return tx.frame(TCU_STATUS, {
+        "CurrentGear": int(out.current_gear),
+        "TargetGear": int(out.target_gear),
+        "ShiftPhase": int(out.phase),
+        "ControllerMode": int(out.controller_mode),
+        "FaultRxTimeout": int(f.rx_timeout),
+        "FaultE2E": int(f.e2e),
+        "FaultPlausibility": int(f.plausibility),
+        "FaultOverrun": int(f.overrun),
+        "FaultBus": int(f.bus),
+        "FaultActuator": int(f.actuator),
+        "ShiftRefused": int(f.shift_refused),
+        "FaultTiming": int(f.timing),
+        "CycleOverruns": int(min(out.cycle_overruns, r["CycleOverruns"][1])),
+        "E2EErrorCount": int(min(out.e2e_error_count, r["E2EErrorCount"][1])),
+    }, t_s)
+
+
+def create_control_debug(tx: E2ETransmitter, slip_est_rad_s: float, slip_ref_rad_s: float,
+                         torque_est_nm: float, torque_ref_nm: float, t_s: float = 0.0) -> can.Message:
+    r = _ranges(tx.codec, TCU_CONTROL_DEBUG)
+    values = {
+        "SlipSpeedEstimate": slip_est_rad_s,
+        "SlipSpeedReference": slip_ref_rad_s,
+        "OutputTorqueEstimate": torque_est_nm,
+        "OutputTorqueReference": torque_ref_nm,
+    }
+    return tx.frame(TCU_CONTROL_DEBUG, {k: _clamp(float(v), *r[k]) for k, v in values.items()}, t_s)
+
+
+def create_frames(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> list[can.Message]:
+    """The TCU frames of one cycle from guarded outputs, in :data:`TX_MESSAGES` order: all five,
+    except ``TCU_GearCmd`` while ``out.gear_command_known`` is False (start-up, gears unknown)."""
+    frames = [
+        create_motor_torque_req(tx, out.motor_torque_request_nm, out.torque_intervention, t_s),
+        create_clutch_cmd(tx, out.clutch1_target_mm, out.clutch2_target_mm, t_s),
+    ]
+    if out.gear_command_known:
+        frames.append(create_gear_cmd(tx, out.shaft1_gear_target, out.shaft2_gear_target, t_s))
+    frames.append(create_status(tx, out, t_s))
+    frames.append(create_control_debug(tx, out.slip_estimate_rad_s, out.slip_reference_rad_s,
+                                       out.output_torque_estimate_nm, out.output_torque_reference_nm, t_s))
+    return frames
+

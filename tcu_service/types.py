@@ -1,0 +1,213 @@
+"""Value types of the TCU data flow (DESIGN §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
+
+All quantities are SI (rad/s, N·m, m/s, s) except actuator strokes in mm, which is what the CAN
+matrix carries. Both dataclasses are frozen: a snapshot is taken once per 10 ms cycle and never
+mutated. ``ShiftPhase`` and ``ControllerMode`` mirror the DBC value tables of ``TCU_Status``
+(``VAL_ 304 ShiftPhase …``, ``VAL_ 304 ControllerMode …``); ``tests/test_tcu_core.py`` checks that
+names and numbers match the DBC.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+from dataclasses import dataclass, field
+
+
+class ShiftPhase(enum.IntEnum):
+    """Shift sequencer state (DBC ``TCU_Status.ShiftPhase``)."""
+
+    FIXED_GEAR = 0
+    PRESELECT = 1
+    TORQUE_PHASE = 2
+    INERTIA_PHASE = 3
+    LOCKUP = 4
+    SAFE_STATE = 5
+
+
+class ControllerMode(enum.IntEnum):
+    """Inertia-phase feedback law (DBC ``TCU_Status.ControllerMode``)."""
+
+    HINF = 0
+    PD = 1
+
+    @classmethod
+    def from_kind(cls, kind: str) -> ControllerMode:
+        """``"hinf"`` / ``"pd"`` (the CLI and ``InertiaPhaseControl`` spelling) → mode."""
+        try:
+            return {"hinf": cls.HINF, "pd": cls.PD}[kind]
+        except KeyError:
+            raise ValueError(f"controller must be 'hinf' or 'pd', got {kind!r}") from None
+
+    @property
+    def kind(self) -> str:
+        return self.name.lower()
+
+
+@dataclass(frozen=True)
+class InputValidity:
+    """Validity of one input message (all its signals share it) at the snapshot time.
+
+    Attributes
+    ----------
+    valid : bool
+        E2E state machine VALID and a value received.
+    ever_valid : bool
+        The message has been VALID at least once since start.
+    stale_s : float
+        0 while valid; otherwise the age of the last good information, i.e. time since the
+        earlier of the last OK frame and the last instant the message was VALID (∞ if never).
+        The 100 ms rule of DESIGN §4.2 compares this value.
+    e2e_fault : bool
+        Invalid although frames keep arriving (CRC / sequence / length / range errors), as
+        opposed to a timeout (no frames).
+    """
+
+    valid: bool = False
+    ever_valid: bool = False
+    stale_s: float = math.inf
+    e2e_fault: bool = False
+
+
+INVALID = InputValidity()
+VALID = InputValidity(valid=True, ever_valid=True, stale_s=0.0, e2e_fault=False)
+
+
+@dataclass(frozen=True)
+class TcuInputs:
+    """Snapshot of everything the TCU reads from the bus, in SI units (one per 10 ms cycle).
+
+    Values of a message that is not valid are the last valid ones (held), or 0 if none was ever
+    received; look at the matching ``*_validity`` field before trusting them.
+    """
+
+    # HCU_Request
+    target_gear: int = 0
+    driver_torque_nm: float = 0.0
+    inertia_time_target_s: float = 0.0  # 0 = TCU default
+    # EMS_Engine
+    engine_speed_rad_s: float = 0.0
+    engine_torque_nm: float = 0.0
+    # MCU_Motor
+    motor_speed_rad_s: float = 0.0
+    motor_torque_nm: float = 0.0
+    motor_torque_limit_nm: float = 0.0
+    # ESC_WheelSpeeds (mean of the four wheels)
+    wheel_speed_rad_s: float = 0.0
+    vehicle_speed_m_s: float = 0.0
+    # CAS_Clutch
+    clutch1_position_mm: float = 0.0
+    clutch2_position_mm: float = 0.0
+    clutch1_fault: bool = False
+    clutch2_fault: bool = False
+    # TSS_Shafts
+    shaft1_speed_rad_s: float = 0.0
+    shaft2_speed_rad_s: float = 0.0
+    shaft1_gear: int = 0
+    shaft2_gear: int = 0
+    # validity per message
+    hcu_validity: InputValidity = INVALID
+    engine_validity: InputValidity = INVALID
+    motor_validity: InputValidity = INVALID
+    wheels_validity: InputValidity = INVALID
+    clutch_validity: InputValidity = INVALID
+    shafts_validity: InputValidity = INVALID
+    # supervision counters (for TCU_Status)
+    e2e_error_count: int = 0
+
+    # derived views, computed once per snapshot (cached_property writes the instance __dict__
+    # directly, which a frozen dataclass allows)
+    @functools.cached_property
+    def validities(self) -> tuple[InputValidity, ...]:
+        return (self.hcu_validity, self.engine_validity, self.motor_validity,
+                self.wheels_validity, self.clutch_validity, self.shafts_validity)
+
+    @functools.cached_property
+    def all_valid(self) -> bool:
+        return all(v.valid for v in self.validities)
+
+    @functools.cached_property
+    def max_stale_s(self) -> float:
+        """Largest ``stale_s`` over all required inputs (0 if all valid)."""
+        return max(v.stale_s for v in self.validities)
+
+    @property
+    def input_speed_rad_s(self) -> float:
+        """Speed of the power-source side (engine clutch closed: engine = motor = clutch housings)."""
+        return self.engine_speed_rad_s
+
+    @property
+    def input_torque_nm(self) -> float:
+        """Actual total input torque ``T_e + T_m``."""
+        return self.engine_torque_nm + self.motor_torque_nm
+
+    def shaft_speed_rad_s(self, shaft: int) -> float:
+        return self.shaft1_speed_rad_s if shaft == 1 else self.shaft2_speed_rad_s
+
+    def shaft_gear(self, shaft: int) -> int:
+        return self.shaft1_gear if shaft == 1 else self.shaft2_gear
+
+    def clutch_position_mm(self, clutch: int) -> float:
+        return self.clutch1_position_mm if clutch == 1 else self.clutch2_position_mm
+
+
+@dataclass(frozen=True)
+class FaultFlags:
+    """One-bit faults of ``TCU_Status`` (DESIGN §4.2)."""
+
+    rx_timeout: bool = False
+    e2e: bool = False
+    plausibility: bool = False
+    overrun: bool = False
+    bus: bool = False
+    actuator: bool = False
+    shift_refused: bool = False
+    timing: bool = False
+
+
+@dataclass(frozen=True)
+class TcuOutputs:
+    """Everything the TCU writes in one cycle (commands, status, debug), SI units / mm."""
+
+    phase: ShiftPhase = ShiftPhase.FIXED_GEAR
+    controller_mode: ControllerMode = ControllerMode.HINF
+    current_gear: int = 0
+    target_gear: int = 0
+    # TCU_MotorTorqueReq
+    motor_torque_request_nm: float = 0.0
+    torque_intervention: bool = False
+    # TCU_ClutchCmd
+    clutch1_target_mm: float = 0.0
+    clutch2_target_mm: float = 0.0
+    # TCU_GearCmd
+    shaft1_gear_target: int = 0
+    shaft2_gear_target: int = 0
+    #: False while the engaged gears are unknown (TSS not valid during start-up waiting): then no
+    #: TCU_GearCmd is sent at all — there is no "no request" value, and any value would move the
+    #: synchronizers of a car that is already driving (N/N would drop it out of gear)
+    gear_command_known: bool = True
+    # TCU_Status
+    faults: FaultFlags = field(default_factory=FaultFlags)
+    cycle_overruns: int = 0
+    e2e_error_count: int = 0
+    # TCU_ControlDebug
+    slip_estimate_rad_s: float = 0.0
+    slip_reference_rad_s: float = 0.0
+    output_torque_estimate_nm: float = 0.0
+    output_torque_reference_nm: float = 0.0
+    # internal (not on the bus): requested total input torque and clutch torques, for tracing
+    input_torque_request_nm: float = 0.0
+    clutch1_torque_cmd_nm: float = 0.0
+    clutch2_torque_cmd_nm: float = 0.0
+    safe_reason: str = ""
+
+    @property
+    def safe_state(self) -> bool:
+        return self.phase is ShiftPhase.SAFE_STATE
+
+    def clutch_target_mm(self, clutch: int) -> float:
+        return self.clutch1_target_mm if clutch == 1 else self.clutch2_target_mm
+
+    def shaft_gear_target(self, shaft: int) -> int:
+        return self.shaft1_gear_target if shaft == 1 else self.shaft2_gear_target
