@@ -96,7 +96,9 @@ def test_hcu_sends_scenario_target_gear_demand_and_inertia_time(codec: CanCodec,
 
 
 def test_reference_shift_initial_state(codec: CanCodec, upshift) -> None:
-    emu = Emulator(upshift, codec)
+    # DESIGN §2.4 conditions (≈ 21 km/h in 1st): upshift_1_2 itself starts at 14 km/h so that the
+    # car reaches them when the speed change begins (after preselect and torque phase)
+    emu = Emulator(apply_overrides(upshift, ["scenario.initial_speed_kmh=21"]), codec)
     emu.step(0.0)
     tr = emu.truth
     assert tr.engine_speed_rad_s * 30 / 3.141592653589793 == pytest.approx(3000, rel=0.03)

@@ -48,7 +48,9 @@ def test_packaged_scenarios_load_through_importlib_resources() -> None:
 
 def test_upshift_1_2_is_the_design_reference_shift() -> None:
     s = load_scenario("upshift_1_2")
-    assert s.initial_gear == 1 and s.initial_speed_kmh == pytest.approx(21.0)
+    # starts at 14 km/h: preselect + torque phase take the car to ≈ 21 km/h / 3000 rpm (DESIGN §2.4)
+    # when the speed change begins
+    assert s.initial_gear == 1 and s.initial_speed_kmh == pytest.approx(14.0)
     assert s.driver_torque_nm == pytest.approx(100.0) and s.inertia_phase_time_ms == pytest.approx(400.0)
     assert [(e.t_s, e.target_gear) for e in s.events] == [(0.5, 2)]
     assert s.duration_s >= 3.5 and s.tcu_required
