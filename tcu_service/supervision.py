@@ -133,6 +133,7 @@ class MessageRxState:
     rx_time_s: float | None = None  # receive time of the last OK frame (its values)
     last_counter: int | None = None  # last counter of a CRC-valid frame
     frames_since_tick: int = 0
+    last_frame_time_s: float | None = None  # any frame of this ID, good or bad
     valid_since_s: float | None = None
     last_valid_time_s: float | None = None  # last tick/frame time at which the SM was VALID
     ever_valid: bool = False
@@ -211,6 +212,7 @@ class RxSupervisor:
             self._rx[spec.frame_id] = MessageRxState(spec=spec, sm=E2EStateMachine(self.config))
         self._by_name = {s.spec.name: s for s in self._rx.values()}
         self.own_tx_ids = frozenset(own_tx_ids)
+        self.nonewdata_after_cycles = 1.25
         self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
         self._e2e_errors = 0
         self._sequence_errors = 0
@@ -270,6 +272,7 @@ class RxSupervisor:
             else:
                 self._sequence_errors += 1
         rx.frames_since_tick += 1
+        rx.last_frame_time_s = t_s
         self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
         return verdict
 
@@ -331,10 +334,20 @@ class RxSupervisor:
 
     # ------------------------------------------------------------------ per cycle
     def tick(self, t_s: float) -> None:
-        """End of a supervision cycle at ``t_s``: a message with no frame since the last tick
-        gets a NONEWDATA check (this is how a missing frame reaches the state machine)."""
+        """End of a supervision cycle at ``t_s``: a message with no frame since the last tick *and*
+        none for more than ``nonewdata_after_cycles`` of its cycle time gets a NONEWDATA check
+        (this is how a missing frame reaches the state machine).
+
+        The time condition matters when a sender's phase is within jitter of our tick: a frame
+        arriving just after the tick would otherwise count as missing and the next tick would see
+        two frames — and one spurious NONEWDATA in the window of 5 blocks recovery from INVALID
+        (MinOkInvalid = 5). The cost: a sender exactly in phase with the tick is declared
+        missing one tick later."""
         for rx in self._rx.values():
-            if rx.frames_since_tick == 0:
+            if rx.frames_since_tick == 0 and (
+                rx.last_frame_time_s is None
+                or t_s - rx.last_frame_time_s > self.nonewdata_after_cycles * rx.spec.cycle_time_s
+            ):
                 rx.missing_cycles += 1
                 self._feed(rx, E2EProfileStatus.NONEWDATA, t_s)
             elif rx.sm.state is SmState.VALID and rx.values is not None:

@@ -200,3 +200,19 @@ def test_random_byte_sequences_never_raise_and_never_validate(codec, frames) -> 
     # random bytes pass the 8-bit CRC with p = 1/256; a message can only become VALID with two
     # consecutive-counter CRC-valid frames in range, so with ≤ 50 random frames this stays rare:
     assert sum(1 for s in sup.statuses().values() if s.valid) <= 1
+
+
+def test_frame_just_after_the_tick_is_not_missing(sup, make_frame) -> None:
+    """A sender in phase with our tick: frames alternate just before / just after it (jitter).
+    No NONEWDATA is fed, so recovery from INVALID after 5 good frames still works."""
+    _run_cycles(sup, make_frame, "ESC_WheelSpeeds", 10)
+    _run_cycles(sup, make_frame, "ESC_WheelSpeeds", 3, t0=0.1, skip=range(3))
+    assert sup.status("ESC_WheelSpeeds").state is SmState.INVALID
+    states = []
+    for k in range(6):
+        tick = 0.14 + k * CYCLE
+        sup.on_message(make_frame("ESC_WheelSpeeds"), tick + (0.0005 if k % 2 else -0.0005))
+        sup.tick(tick)
+        states.append(sup.status("ESC_WheelSpeeds").state)
+    assert states[-1] is SmState.VALID
+    assert sup._by_name["ESC_WheelSpeeds"].missing_cycles == 3  # only the three real gaps
