@@ -513,3 +513,6 @@ def describe_kinds() -> str:
         )
         lines.append(f"{name} [{cls.layer}, target={cls.target_type}{', ' + ps if ps else ''}]: {cls.description}")
     return "\n".join(lines)
+
+
+from . import attacks as _attacks  # noqa: E402,F401 - registers the attack / bus-error kinds (issue 8)

@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Closed-loop bench: plant emulator + TCU on a virtual CAN bus, in deterministic "
                     "simulated time (default) or real time; shift KPIs, trace, CAN log and plots.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="{simulate,compare}")
+    sub = parser.add_subparsers(dest="command", metavar="{simulate,compare,attack}")
     sub.required = True
     sim = sub.add_parser("simulate", help="one closed-loop shift → kpis.json, trace.csv, can.<fmt>, shift.png")
     _common(sim)
@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the asyncio services on a virtual bus in real time instead of lockstep")
     cmp_ = sub.add_parser("compare", help="H∞ vs PD × feed-forward error 0 / 0.3 → compare.json/.md/.png")
     _common(cmp_)
+    from tcu_bench.attack import add_subparser as add_attack_subparser
+
+    add_attack_subparser(sub)
     return parser
 
 
@@ -207,6 +210,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return cmd_simulate(args)
+        if args.command == "attack":
+            return args.func(args)
         return cmd_compare(args)
     except UsageError as exc:
         print(f"tcu-bench: error: {exc}", file=sys.stderr)

@@ -23,6 +23,7 @@ from tcu_service.calibration import NOMINAL, Calibration
 from tcu_service.codec import CanCodec, E2ETransmitter
 from tcu_service.core import TcuController
 from tcu_service.guard import OutputGuard
+from tcu_service.monitors import TcuMonitors
 from tcu_service.supervision import FrameVerdict, RxSupervisor
 from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
 
@@ -60,6 +61,9 @@ class TcuNode:
         self.last_raw_outputs: TcuOutputs | None = None  # controller, before the guard
         self.last_t_s: float | None = None
         self.verdicts: dict[FrameVerdict, int] = {}
+        self.monitors = TcuMonitors(self._rx_names, cal.wheel_radius_m,
+                                    [cal.overall_ratio(g) for g in range(1, len(cal.gear_ratios) + 1)],
+                                    kiss_mm=cal.clutch.kiss_point_mm)
 
     @property
     def ladder(self):
@@ -77,6 +81,9 @@ class TcuNode:
             return
         n = self._frames_this_cycle.get(msg.arbitration_id, 0) + 1
         self._frames_this_cycle[msg.arbitration_id] = n
+        timing = self.monitors.on_frame(msg.arbitration_id, t_s)
+        if timing.fault and timing.detail:  # a new injection / flood detection
+            self.ladder.report_timing(t_s)
         if n == FLOOD_FRAMES_PER_CYCLE:
             self.ladder.report_timing(t_s)
         if verdict in _CHECK_FAILURES:
@@ -86,6 +93,9 @@ class TcuNode:
         self.supervisor.tick(t_s)
         self._frames_this_cycle.clear()
         inputs = carstate.read_inputs(self.supervisor, t_s, self._last_error_s, self.cal)
+        flags = self.monitors.cycle(inputs, t_s, self.last_outputs if self.ladder.started else None)
+        if flags.plausibility or flags.actuator:
+            self.ladder.report_monitor(flags.plausibility, flags.actuator, flags.reason, t_s)
         raw = self.controller.step(inputs, t_s)
         out = self.guard.apply(raw, inputs, t_s)
         self.last_inputs, self.last_raw_outputs, self.last_outputs, self.last_t_s = inputs, raw, out, t_s

@@ -92,6 +92,7 @@ class ReactionLadder:
         self._implausible_cycles = 0
         self._plausibility_fault = False
         self._bus_fault_latched = False
+        self._monitor_actuator = False
 
     # ------------------------------------------------------------------ latch
     def trip(self, reason: str, t_s: float) -> None:
@@ -125,6 +126,13 @@ class ReactionLadder:
         self.cycle_overruns += 1
         self.max_lateness_s = max(self.max_lateness_s, lateness_s)
         self._overrun_times.append(t_s)
+
+    def report_monitor(self, plausibility: bool, actuator: bool, reason: str, t_s: float) -> None:
+        """A debounced fault of :mod:`tcu_service.monitors` (motor vs engine speed, clutch position
+        vs command, clutch stuck): ``FaultPlausibility`` / ``FaultActuator``, SAFE_STATE (latched)."""
+        self._plausibility_fault |= plausibility
+        self._monitor_actuator |= actuator
+        self.trip(f"monitor: {reason}", t_s)
 
     def report_timing(self, t_s: float) -> None:
         """The inter-arrival monitor saw a flooded / injected input ID."""
@@ -185,7 +193,7 @@ class ReactionLadder:
         key = (not inputs_ok, any(v.e2e_fault for v in inputs.validities),
                self._plausibility_fault or self._implausible_cycles > 0, bool(self._overrun_times),
                self._bus_fault_latched or recent_send_error or self.consecutive_send_errors > 0,
-               bool(actuator), timing)
+               bool(actuator) or self._monitor_actuator, timing)
         faults = _FAULTS.get(key)
         if faults is None:  # at most 2^7 distinct values: build each once
             faults = _FAULTS[key] = FaultFlags(rx_timeout=key[0], e2e=key[1], plausibility=key[2], overrun=key[3],
