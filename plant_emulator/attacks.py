@@ -202,35 +202,43 @@ class ReorderFault(AttackKind):
         return []
 
 
+class _RandomFrameFault(MessageSetKind):
+    """Base of the seeded per-frame random faults: validates ``probability``, owns the RNG."""
+
+    def __init__(self, fault: Fault, ctx: FaultContext) -> None:
+        super().__init__(fault, ctx)
+        if not 0.0 <= self.p["probability"] <= 1.0:
+            raise FaultError(f"fault {fault.kind!r}: probability must be in [0, 1]")
+        self.rng = random.Random(self.p["seed"])
+
+    def hit(self) -> bool:
+        """One seeded draw: True with the configured probability."""
+        return self.rng.random() < self.p["probability"]
+
+
 @register("random_loss")
-class RandomLossFault(MessageSetKind):
+class RandomLossFault(_RandomFrameFault):
     description = "each frame of the target message(s) (or *) is lost with probability p"
     params = {"probability": (float, _REQUIRED), "seed": (int, 0)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
-        if not 0.0 <= self.p["probability"] <= 1.0:
-            raise FaultError("fault 'random_loss': probability must be in [0, 1]")
-        self.rng = random.Random(self.p["seed"])
         self.lost: dict[str, int] = {}
 
     def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
-        if not self.targets_frame(frame) or self.rng.random() >= self.p["probability"]:
+        if not self.targets_frame(frame) or not self.hit():
             return None
         self.lost[frame.name] = self.lost.get(frame.name, 0) + 1
         return []
 
 
 @register("random_reorder")
-class RandomReorderFault(MessageSetKind):
+class RandomReorderFault(_RandomFrameFault):
     description = "each frame of the target message(s) (or *) is swapped with its message's next frame with probability p"
     params = {"probability": (float, _REQUIRED), "seed": (int, 1)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
-        if not 0.0 <= self.p["probability"] <= 1.0:
-            raise FaultError("fault 'random_reorder': probability must be in [0, 1]")
-        self.rng = random.Random(self.p["seed"])
         self._held: dict[str, TxFrame] = {}
         self.swapped: dict[str, int] = {}
 
@@ -241,7 +249,7 @@ class RandomReorderFault(MessageSetKind):
         if held is not None:
             self.swapped[frame.name] = self.swapped.get(frame.name, 0) + 1
             return [frame, self._mark(held, bytes(held.msg.data), t_s)]
-        if self.rng.random() < self.p["probability"]:
+        if self.hit():
             self._held[frame.name] = frame
             return []
         return None
