@@ -43,6 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, metavar="S", help="run for S seconds (default: the scenario's duration)")
     run.add_argument("--trace", metavar="FILE", help="write the DESIGN §6.3 trace CSV (1 ms rows)")
     run.add_argument("--log", metavar="FILE", help="log every frame sent and received (.blf .asc .log .csv .mf4)")
+    run.add_argument("--rt-priority", type=int, metavar="N", choices=range(1, 100),
+                     help="run under SCHED_FIFO priority N (1..99; needs CAP_SYS_NICE), as a HIL rest-bus "
+                          "simulator would; keep it below the TCU's")
     run.add_argument("--list-scenarios", action="store_true", help="list the packaged scenarios and exit")
     run.add_argument("--list-keys", action="store_true", help="list the --set keys and exit")
     return parser
@@ -109,6 +112,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = load_scenario(args.scenario, args.overrides)
     except ScenarioError as exc:
         return _fail(str(exc), 2)
+    if args.rt_priority is not None:
+        import os
+
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except (AttributeError, OSError) as exc:
+            return _fail(f"cannot set SCHED_FIFO priority {args.rt_priority}: {exc}", 2)
     try:
         return asyncio.run(_run_async(args, scenario))
     except KeyboardInterrupt:  # a second Ctrl-C before the handler was installed

@@ -155,7 +155,9 @@ async def run_emulator(
     wall0 = time.perf_counter()
     try:
         logger = can.Logger(str(log_path)) if log_path else None
-        notifier = can.Notifier(bus, [reader], loop=loop)
+        # udp_multicast/socketcan: loop.add_reader (the timeout is unused); virtual: a thread whose
+        # recv(timeout) bounds how long notifier.stop() waits at the end
+        notifier = can.Notifier(bus, [reader], timeout=0.05, loop=loop)
         faults = emu.faults
         t0 = loop.time()
         while True:

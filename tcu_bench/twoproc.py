@@ -267,6 +267,152 @@ def timing_figures(frames: Sequence[tuple[float, int, bytes]], *, t_from: float 
     return out
 
 
+def read_tcu_timing(path: str | Path) -> dict[str, Any]:
+    """The TCU's ``--timing-log`` CSV (see ``tcu_service.service.TimingLog``) as numpy arrays."""
+    import numpy as np
+
+    rows: dict[str, list[tuple[int, int, float, str]]] = {}
+    with open(path, encoding="utf-8") as fh:
+        next(fh)
+        for line in fh:
+            kind, cycle, aid, t, data = line.rstrip("\n").split(",")
+            rows.setdefault(kind, []).append((int(cycle), int(aid), float(t), data))
+    out: dict[str, Any] = {}
+    for kind in ("deadline", "wake", "stepped"):
+        r = rows.get(kind, [])
+        out[kind] = np.array([x[2] for x in r])
+        out[kind + "_cycle"] = np.array([x[0] for x in r], dtype=int)
+    sends = rows.get("send", [])
+    out["send_cycle"] = np.array([x[0] for x in sends], dtype=int)
+    out["send_id"] = np.array([x[1] for x in sends], dtype=int)
+    out["send_t"] = np.array([x[2] for x in sends])
+    out["send_data"] = [x[3] for x in sends]
+    out["gc"] = [(k, x[0], x[1], x[2]) for k in ("gc_start", "gc_stop") for x in rows.get(k, [])]
+    rx = rows.get("rx", [])
+    out["rx_cycle"] = np.array([x[0] for x in rx], dtype=int)
+    out["rx_id"] = np.array([x[1] for x in rx], dtype=int)
+    out["rx_t"] = np.array([x[2] for x in rx])
+    return out
+
+
+def _stats_ms(x: Any) -> dict[str, float] | None:
+    import numpy as np
+
+    x = np.asarray(x, dtype=float)
+    if not x.size:
+        return None
+    return {"n": int(x.size), "p50": round(float(np.percentile(x, 50)) * 1e3, 4),
+            "p99": round(float(np.percentile(x, 99)) * 1e3, 4), "max": round(float(x.max()) * 1e3, 4),
+            "min": round(float(x.min()) * 1e3, 4)}
+
+
+def tcu_timing_figures(timing: dict[str, Any], frames: Sequence[tuple[float, int, bytes]], *,
+                       t_from: float | None = None, t_to: float | None = None) -> dict[str, Any]:
+    """Separates the sources of TCU period jitter in one run (all from the same cycles):
+
+    * ``tick_lateness_ms``: timerfd wake-up − deadline (the ticker / scheduler);
+    * ``step_ms``: ``node.step`` duration; ``send_offset_ms[msg]``: its ``bus.send()`` return − deadline;
+    * ``sender_period_dev_ms[msg]``: |period − 10 ms| from the TCU's own send timestamps;
+    * ``kernel_minus_send_ms[msg]``: the logger's kernel receive timestamp − the TCU's send
+      timestamp of the same frame (same id and bytes): near 0 means the logger's timestamps are
+      the send times and the logger's own scheduling plays no part;
+    * ``gc``: collector pauses (count, max) and how many ran inside a cycle (between wake and last send);
+    * ``sensor_to_consuming_command_ms[msg]``: from an ESC/TSS frame's bus timestamp to the
+      ``TCU_MotorTorqueReq`` of the cycle that used it (the first cycle after the TCU received it):
+      the true sensor-to-command latency. Its level is set by the arbitrary phase between the two
+      programs' clocks (0…10 ms + the step); ``timing_figures``' "next command" latency is the same
+      minus the frames that arrived during a cycle's own step.
+    """
+    import numpy as np
+
+    def win(t: Any) -> Any:
+        m = np.ones(len(t), dtype=bool)
+        if t_from is not None:
+            m &= t >= t_from
+        if t_to is not None:
+            m &= t <= t_to
+        return m
+
+    out: dict[str, Any] = {}
+    dl, wk = timing["deadline"], timing["wake"]
+    n = min(dl.size, wk.size)
+    dl, wk = dl[:n], wk[:n]
+    m = win(dl)
+    out["tick_lateness_ms"] = _stats_ms((wk - dl)[m])
+    st = timing["stepped"][:n]
+    out["step_ms"] = _stats_ms((st - wk)[m])
+    deadline_of = dict(zip(timing["deadline_cycle"].tolist(), timing["deadline"].tolist()))
+    sid, st_t, sc = timing["send_id"], timing["send_t"], timing["send_cycle"]
+    ms = win(st_t)
+    # logger frames by (id, data) → kernel timestamps, for matching
+    by_key: dict[tuple[int, str], list[float]] = {}
+    for t, fid, data in frames:
+        if fid in TCU_IDS:
+            by_key.setdefault((fid, data.hex()), []).append(t)
+    by_key = {k: np.sort(np.asarray(v)) for k, v in by_key.items()}
+    out["send_offset_ms"], out["sender_period_dev_ms"], out["kernel_minus_send_ms"] = {}, {}, {}
+    unmatched = 0
+    for fid, name in TCU_IDS.items():
+        sel = np.where((sid == fid) & ms)[0]
+        if sel.size < 3:
+            continue
+        ts = st_t[sel]
+        out["send_offset_ms"][name] = _stats_ms([ts[j] - deadline_of.get(int(sc[i]), np.nan)
+                                                 for j, i in enumerate(sel)])
+        out["sender_period_dev_ms"][name] = _stats_ms(np.abs(np.diff(ts) - TCU_PERIOD_S))
+        diffs = []
+        for i in sel:
+            c = by_key.get((fid, timing["send_data"][i]))
+            if c is None:
+                unmatched += 1
+                continue
+            k = int(np.searchsorted(c, st_t[i]))
+            near = [c[j] for j in (k - 1, k) if 0 <= j < c.size]
+            best = min(near, key=lambda x: abs(x - st_t[i]))
+            if abs(best - st_t[i]) < 0.05:  # the same bytes recur every 160 ms (4-bit E2E counter)
+                diffs.append(best - st_t[i])
+            else:
+                unmatched += 1
+        out["kernel_minus_send_ms"][name] = _stats_ms(diffs)
+    out["sent_frames_not_found_in_logger"] = unmatched
+    starts = sorted((x[3], x[2]) for x in timing["gc"] if x[0] == "gc_start")
+    stops = sorted(x[3] for x in timing["gc"] if x[0] == "gc_stop")
+    pauses = [b - a for (a, _), b in zip(starts, stops)]
+    # a pause inside a cycle: between a wake-up and that cycle's last send
+    last_send: dict[int, float] = {}
+    for c, t in zip(sc.tolist(), st_t.tolist()):
+        last_send[c] = t
+    wake_of = dict(zip(timing["wake_cycle"].tolist(), timing["wake"].tolist()))
+    spans = sorted((wake_of[c], last_send[c]) for c in last_send if c in wake_of)
+    span_starts = np.array([a for a, _ in spans])
+    inside = 0
+    for a, _ in starts:
+        j = int(np.searchsorted(span_starts, a, side="right")) - 1
+        if j >= 0 and spans[j][0] <= a <= spans[j][1]:
+            inside += 1
+    # sensor frame → the command computed from it (first MotorTorqueReq of the next cycle)
+    cmd_of_cycle: dict[int, float] = {}
+    for c, fid, t in zip(sc.tolist(), sid.tolist(), st_t.tolist()):
+        if fid == CMD_ID and c not in cmd_of_cycle:
+            cmd_of_cycle[c] = t
+    cyc_sorted = np.array(sorted(cmd_of_cycle))
+    lat: dict[str, Any] = {}
+    rc, rid, rt = timing.get("rx_cycle", np.array([])), timing.get("rx_id", np.array([])), timing.get("rx_t", np.array([]))
+    mr = win(rt) if rt.size else np.zeros(0, dtype=bool)
+    for fid in SENSOR_IDS:
+        vals = []
+        for c, t in zip(rc[(rid == fid) & mr].tolist(), rt[(rid == fid) & mr].tolist()):
+            j = int(np.searchsorted(cyc_sorted, c + 1))  # first cycle after the delivery
+            if j < cyc_sorted.size:
+                vals.append(cmd_of_cycle[int(cyc_sorted[j])] - t)
+        if vals:
+            lat[PLANT_IDS[fid]] = _stats_ms(vals)
+    out["sensor_to_consuming_command_ms"] = lat
+    out["gc"] = {"pauses": len(pauses), "max_ms": round(max(pauses) * 1e3, 4) if pauses else None,
+                 "inside_a_cycle": inside}
+    return out
+
+
 def count_ids(frames: Sequence[tuple[float, int, bytes]], ids: Sequence[int]) -> dict[int, int]:
     counts = {i: 0 for i in ids}
     for f in frames:
@@ -304,10 +450,15 @@ def status_timeline(frames: Sequence[tuple[float, int, bytes]], t_ref: float = 0
 
 
 def tcu_sent_frames(stderr_lines: Sequence[str]) -> int | None:
-    """Frames the TCU sent, from its final stderr line (5 per cycle + 5 safe-state frames)."""
+    """Frames the TCU sent, from its final stderr line: its own count (``N frames sent``: every
+    frame ``bus.send()`` accepted, safe-state frames included). Older exit lines without it: 5 per
+    cycle + 5 safe-state frames (an overestimate: no ``TCU_GearCmd`` while the gears are unknown)."""
     import re
 
     for line in reversed(stderr_lines):
+        m = re.search(r"send errors, (\d+) frames sent", line)
+        if m:
+            return int(m.group(1))
         m = re.search(r"stopped after (\d+) cycles, (\d+) overruns, (\d+) send errors", line)
         if m:
             cycles, send_errors = int(m.group(1)), int(m.group(3))
@@ -382,7 +533,15 @@ def build_commands(a: argparse.Namespace, trace: str, emu_log: str, tcu_log: str
     bus = ["--interface", a.interface] + (["--channel", a.channel] if a.channel else [])
     tcu = [*(shlex.split(a.tcu_cmd) if a.tcu_cmd else [py, "-m", "tcu_service"]), "run", *bus,
            "--controller", a.controller, "--ff-error", str(a.ff_error)]
+    if a.tcu_rt_priority is not None:
+        tcu += ["--rt-priority", str(a.tcu_rt_priority)]
+    if a.tcu_gc is not None:
+        tcu += ["--gc", a.tcu_gc]
+    if a.tcu_timing:
+        tcu += ["--timing-log", tcu_log.replace(".log", "_timing.csv")]
     emu = [py, "-m", "plant_emulator", "run", *bus, "--scenario", a.scenario]
+    if a.emulator_rt_priority is not None:
+        emu += ["--rt-priority", str(a.emulator_rt_priority)]
     if not a.no_service_logs:
         tcu += ["--log", tcu_log]
         emu += ["--log", emu_log]
@@ -512,6 +671,11 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
             summary["logger_counts"] = {f"0x{k:03X}": v for k, v in
                                         count_ids(frames, list(TCU_IDS) + list(PLANT_IDS)).items()}
             summary["timing"] = timing_figures(frames)
+            tpath = out / "tcu_timing.csv"
+            if a.tcu_timing and tpath.exists():
+                t_to = emu_t0_wall + emu_duration if emu_t0_wall else None
+                summary["tcu_timing"] = tcu_timing_figures(read_tcu_timing(tpath), frames,
+                                                           t_from=emu_t0_wall, t_to=t_to)
         except Exception as exc:  # noqa: BLE001
             summary["errors"].append(f"logger analysis: {exc!r}")
     expected_ok = all(e.returncode == 0 for e in emus[-1:]) and all(
@@ -549,6 +713,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--restart-after", type=float, help="restart the killed process after this many seconds")
     p.add_argument("--logger", action="store_true", help="run python -m can.logger as a third process (bus.log)")
     p.add_argument("--load", type=int, default=0, help="extra CPU-bound processes")
+    p.add_argument("--tcu-rt-priority", type=int, metavar="N", choices=range(1, 100),
+                   help="tcu-service --rt-priority N (SCHED_FIFO, as a real TCU runs; needs CAP_SYS_NICE)")
+    p.add_argument("--emulator-rt-priority", type=int, metavar="N", choices=range(1, 100),
+                   help="plant-emulator --rt-priority N (SCHED_FIFO; keep it below the TCU's)")
+    p.add_argument("--tcu-gc", choices=("freeze", "off", "on"), help="tcu-service --gc (default: its own, freeze)")
+    p.add_argument("--tcu-timing", action="store_true",
+                   help="tcu-service --timing-log tcu_timing.csv: the TCU's own cycle/send/GC timestamps; "
+                        "summary.json then has tcu_timing (sources of the jitter separated)")
     p.add_argument("--no-trace", action="store_true", help="no emulator --trace (long runs); no KPIs then")
     p.add_argument("--no-service-logs", action="store_true", help="no --log files of the two programs")
     p.add_argument("--tail", type=float, default=0.3, help="seconds the TCU keeps running after the emulator ends")

@@ -14,6 +14,7 @@ import sys
 
 CONTROLLERS = ("hinf", "pd")
 TICKER_MODES = ("auto", "timerfd", "call_at", "hybrid")
+GC_MODES = ("freeze", "off", "on")
 
 
 def _ff_error(text: str) -> float:
@@ -53,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--ticker", choices=TICKER_MODES, default="auto", help="10 ms timer back-end (default auto)")
     run.add_argument("--rt-priority", type=int, metavar="N", choices=range(1, 100),
                      help="run under SCHED_FIFO priority N (1..99; needs CAP_SYS_NICE) for tighter timing under load")
+    run.add_argument("--gc", choices=GC_MODES, default="freeze",
+                     help="garbage collector while running: freeze (default: start-up objects frozen), "
+                          "off (also disabled), on (stock)")
+    run.add_argument("--timing-log", metavar="FILE",
+                     help="write the TCU's own timestamps (deadline, wake-up, step, each send, GC pauses) "
+                          "as CSV on exit (timing analysis, tcu_bench.twoproc)")
 
     design = sub.add_parser("design", help="H∞ loop-shaping design report",
                             description="Inertia-phase H∞ loop-shaping design report (design.json, plot).")
@@ -85,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
 
     return asyncio.run(run_service(args.interface, args.channel, controller=args.controller,
                                    ff_error=args.ff_error, log=args.log, duration_s=args.duration,
-                                   ticker_mode=args.ticker))
+                                   ticker_mode=args.ticker, timing_log=args.timing_log, gc_mode=args.gc))
 
 
 if __name__ == "__main__":  # pragma: no cover

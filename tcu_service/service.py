@@ -11,6 +11,11 @@
   ``send()`` that raises ends the cycle's sending (retried next cycle with fresh frames) and is
   reported once (``node.report_send_error``); a tick later than ``overrun_s`` or with skipped
   deadlines is an overrun (``node.report_overrun``).
+* ``timing_log`` (``tcu-service run --timing-log FILE``): the TCU's own timestamps of every cycle
+  and frame — deadline, wake-up, end of ``node.step``, and each ``bus.send()`` (wall clock, the
+  clock of python-can's receive timestamps) — plus every garbage-collector pause, written as CSV
+  on exit. It lets a benchmark separate the TCU's own timing (ticker lateness, send path, GC)
+  from what a receiver sees.
 * SIGINT/SIGTERM (or ``--duration``): the SAFE_STATE frames are sent first, then the Notifier
   is stopped, then the bus shut down; exit 0. A bus failing while running (receive error, or
   sending failing for ``fatal_send_errors`` consecutive cycles) ends with a clear message, exit 1;
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import os
 import signal
 import sys
 import threading
@@ -30,6 +36,7 @@ from typing import Callable, TextIO
 
 import can
 
+from tcu_service import carstate
 from tcu_service.busfactory import BusOpenError, open_bus
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
@@ -44,6 +51,7 @@ class ServiceStats:
     overruns: int = 0
     send_errors: int = 0
     rx_frames: int = 0
+    frames_sent: int = 0  # every frame bus.send() accepted, safe-state frames included
     lateness: LatenessStats = field(default_factory=LatenessStats)
     exit_reason: str = ""
 
@@ -90,6 +98,78 @@ class _Receiver(can.Listener):
             pass
 
 
+class TimingLog:
+    """In-memory record of the TCU's own cycle/send/GC timestamps, written as CSV on close.
+
+    Rows: ``kind,cycle,arbitration_id,t_wall,data_hex``; ``kind`` is ``deadline``, ``wake``,
+    ``stepped`` (node.step done), ``send`` (bus.send returned; arbitration_id and data set),
+    ``rx`` (a sensor frame of ``RX_MESSAGES`` handed to the node after cycle ``cycle``, so the next
+    cycle uses it; ``t_wall`` is the frame's own bus timestamp — the kernel receive time on
+    ``udp_multicast``/``socketcan``), ``gc_start`` / ``gc_stop`` (arbitration_id = generation).
+    Wall times (``time.time()`` clock) are ``time.monotonic()`` plus one offset taken at start, so
+    they are exact relative to each other and comparable to kernel receive timestamps to within
+    the offset's drift (≈ µs). Kept compact (typed arrays, ~25 B a row: a 10-minute run is
+    ≈ 600 k rows); one mark costs ≈ 1.6 µs (measured: 100 k marks).
+    """
+
+    #: sensor messages whose arrival is logged; IDs are looked up in the DBC by name
+    RX_MESSAGES = (carstate.ESC_WHEEL_SPEEDS, carstate.TSS_SHAFTS)
+    KINDS = ("deadline", "wake", "stepped", "send", "rx", "gc_start", "gc_stop")
+
+    def __init__(self, path: str, rx_ids: frozenset[int] = frozenset()) -> None:
+        from array import array
+
+        self.path = path
+        self.rx_ids = rx_ids
+        self.offset = time.time() - time.monotonic()
+        self.cycle = -1
+        self._kind = array("b")
+        self._cycle = array("q")
+        self._id = array("i")
+        self._t = array("d")
+        self._data: list[bytes] = []  # frame bytes of the send rows, in order (a list: no rehash spikes)
+
+    def _add(self, kind: int, arbitration_id: int, t_wall: float) -> None:
+        self._kind.append(kind)
+        self._cycle.append(self.cycle)
+        self._id.append(arbitration_id)
+        self._t.append(t_wall)
+
+    def mark(self, kind: str, t_mono: float, arbitration_id: int = -1, data: bytes | None = None) -> None:
+        if data is not None:
+            self._data.append(bytes(data))
+        self._add(self.KINDS.index(kind), arbitration_id, t_mono + self.offset)
+
+    def rx(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self.rx_ids:
+            self._add(4, msg.arbitration_id, float(msg.timestamp))
+
+    def gc_callback(self, phase: str, info: dict) -> None:
+        self._add(5 if phase == "start" else 6, int(info.get("generation", -1)), time.monotonic() + self.offset)
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def close(self) -> None:
+        kinds = self.KINDS
+        with open(self.path, "w", encoding="utf-8") as fh:
+            fh.write("kind,cycle,arbitration_id,t_wall,data_hex\n")
+            data = iter(self._data)
+            for i in range(len(self._t)):
+                kind = kinds[self._kind[i]]
+                hexdata = next(data).hex() if kind == "send" else ""
+                fh.write(f"{kind},{self._cycle[i]},{self._id[i]},{self._t[i]:.7f},{hexdata}\n")
+
+
+def _sched_note() -> str:
+    try:
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            return f", SCHED_FIFO {os.sched_getparam(0).sched_priority}"
+    except (AttributeError, OSError):
+        pass
+    return ""
+
+
 def _writer(path: str | None) -> can.Listener | None:
     if not path:
         return None
@@ -102,7 +182,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                       stop_event: asyncio.Event | None = None, bus: can.BusABC | None = None,
                       node: TcuNode | None = None, stats: ServiceStats | None = None,
                       ready: Callable[[], None] | None = None, out: TextIO | None = None,
-                      install_signal_handlers: bool = True) -> int:
+                      install_signal_handlers: bool = True, timing_log: str | None = None,
+                      gc_mode: str = "freeze") -> int:
     """Run the TCU on a bus until a signal, ``stop_event`` or ``duration_s``; returns the exit code.
 
     Parameters
@@ -119,6 +200,10 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     bus, node : inject an open bus / a node (tests); the bus is then still shut down on exit.
     stats : filled with cycle statistics.
     ready : called once the ticker runs.
+    timing_log : write the TCU's own cycle/send/GC timestamps to this CSV on exit (:class:`TimingLog`).
+    gc_mode : ``"freeze"`` (default: ``gc.freeze()`` after start-up, the collector still runs),
+        ``"off"`` (also ``gc.disable()`` while running: no collector pause inside a cycle; any
+        reference cycles made while running are only freed at exit) or ``"on"`` (stock).
     """
     loop = asyncio.get_running_loop()
     out = out if out is not None else sys.stderr
@@ -137,6 +222,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     ticker: Ticker | None = None
     t0 = loop.time()
     last_send_error: list[BaseException] = []
+    tlog = (TimingLog(timing_log, frozenset(node.codec.spec(n).frame_id for n in TimingLog.RX_MESSAGES))
+            if timing_log else None)
 
     def fail(message: str) -> None:
         if not failure:
@@ -145,6 +232,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
 
     def deliver(msg: can.Message, t_s: float) -> None:
         stats.rx_frames += 1
+        if tlog is not None:
+            tlog.rx(msg)
         node.on_message(msg, t_s)
         if writer is not None:
             writer.on_message_received(msg)
@@ -158,6 +247,9 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 stats.send_errors += 1
                 node.report_send_error(t_s)
                 return False
+            stats.frames_sent += 1
+            if tlog is not None:
+                tlog.mark("send", time.monotonic(), f.arbitration_id, f.data)
             if writer is not None:
                 f.timestamp = time.time()
                 writer.on_message_received(f)
@@ -177,12 +269,18 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     def cycle(tick: Tick) -> None:
         t = tick.now_s - t0
         stats.lateness.add(tick)
+        if tlog is not None:
+            tlog.cycle = tick.index
+            tlog.mark("deadline", tick.deadline_s)
+            tlog.mark("wake", tick.now_s)
         late = tick.missed > 0 or tick.lateness_s > overrun_s
         if late:
             stats.overruns += max(1, tick.missed)
             for _ in range(max(1, tick.missed)):
                 node.report_overrun(t, tick.lateness_s)
         frames = node.step(t)
+        if tlog is not None:
+            tlog.mark("stepped", time.monotonic())
         ok = send_all(frames, t)
         stats.cycles += 1
         consecutive_failed[0] = 0 if ok else consecutive_failed[0] + 1
@@ -222,12 +320,17 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 except (NotImplementedError, RuntimeError, ValueError):  # not main thread / Windows
                     pass
         gc.collect()
-        gc.freeze()  # keep the start-up objects out of the collector's way
+        if gc_mode != "on":
+            gc.freeze()  # keep the start-up objects out of the collector's way
+        if gc_mode == "off":
+            gc.disable()
+        if tlog is not None:
+            gc.callbacks.append(tlog.gc_callback)
         ticker = Ticker(loop, PERIOD_S, on_tick, mode=ticker_mode)
         ticker.start()
         print(f"tcu-service: running on {bus.channel_info} ({node.controller.mode.kind}, "
               f"ff_error={node.controller.ff_error:g}, "
-              f"ticker={ticker.mode})", file=out, flush=True)
+              f"ticker={ticker.mode}, gc={gc_mode}{_sched_note()})", file=out, flush=True)
         if ready is not None:
             ready()
         await stop.wait()
@@ -239,6 +342,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             frames = node.safe_frames(loop.time() - t0, reason=failure[0] if failure else "shutdown")
             for f in frames:
                 bus.send(f)
+                stats.frames_sent += 1
                 if writer is not None:
                     f.timestamp = time.time()
                     writer.on_message_received(f)
@@ -256,12 +360,25 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         if writer is not None:
             writer.stop()
         loop.set_exception_handler(previous_handler)
+        if tlog is not None:
+            if tlog.gc_callback in gc.callbacks:
+                gc.callbacks.remove(tlog.gc_callback)
+            try:
+                tlog.close()
+            except OSError as exc:
+                print(f"tcu-service: warning: cannot write the timing log {tlog.path}: {exc}", file=out)
+        if gc_mode == "off":
+            gc.enable()
         gc.unfreeze()
     if failure:
         stats.exit_reason = failure[0]
         print(f"tcu-service: error: {failure[0]}", file=out, flush=True)
         return EXIT_FAILED
     stats.exit_reason = "stopped"
+    lat = stats.lateness.summary()
+    lat_text = (f"tick lateness p50 {lat['p50_ms']:.3f} p99 {lat['p99_ms']:.3f} max {lat['max_ms']:.3f} ms"
+                if lat.get("n") else "no ticks")
     print(f"tcu-service: stopped after {stats.cycles} cycles, {stats.overruns} overruns, "
-          f"{stats.send_errors} send errors; safe-state frames sent", file=out, flush=True)
+          f"{stats.send_errors} send errors, {stats.frames_sent} frames sent, {lat_text}; "
+          f"safe-state frames sent", file=out, flush=True)
     return EXIT_OK

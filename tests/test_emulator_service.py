@@ -257,3 +257,12 @@ def test_cli_over_udp_multicast_in_a_private_namespace(tmp_path: Path) -> None:
     assert "frames_sent=700" in out and "echoes=0" not in out  # multicast loop-back delivered, discounted
     assert "frames_received=0" in out  # no other node: echoes are not taken for foreign frames
     assert (tmp_path / "t.csv").read_text().count("\n") == 1001
+
+
+def test_cli_rt_priority_option():
+    from plant_emulator.cli import build_parser
+
+    assert build_parser().parse_args(["run", "--rt-priority", "40"]).rt_priority == 40
+    assert build_parser().parse_args(["run"]).rt_priority is None
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["run", "--rt-priority", "0"])

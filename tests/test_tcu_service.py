@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import statistics
+import time
 
 import can
 import pytest
@@ -313,3 +314,36 @@ async def test_other_side_restarting_in_fixed_gear_tcu_waits_then_resumes(codec,
     assert all(v["ShiftPhase"] != SAFE for _, v in during)
     assert gear == 1 and clutch1 > 2.5  # back in 1st, clutch clamped again
     assert rig.node.ladder.rest_bus_losses == 1
+
+
+@pytest.mark.asyncio
+async def test_timing_log_and_frames_sent_counter(codec, virtual_channel, node_factory, tmp_path):
+    """--timing-log: one deadline/wake/stepped row per cycle, one send row per frame (with its
+    bytes), wake-up never before the deadline; frames_sent counts every accepted frame."""
+    path = tmp_path / "tcu_timing.csv"
+    async with Rig(virtual_channel, codec, node_factory(), timing_log=str(path)) as rig:
+        await asyncio.sleep(0.3)
+    assert rig.rc == 0
+    lines = path.read_text().splitlines()
+    assert lines[0] == "kind,cycle,arbitration_id,t_wall,data_hex"
+    rows = [ln.split(",") for ln in lines[1:]]
+    kinds = [r[0] for r in rows]
+    cycles = rig.stats.cycles
+    assert kinds.count("deadline") == kinds.count("wake") == kinds.count("stepped") == cycles
+    sends = [r for r in rows if r[0] == "send"]
+    assert len(sends) >= 4 * cycles and all(len(bytes.fromhex(r[4])) == 8 for r in sends)
+    dl = [float(r[3]) for r in rows if r[0] == "deadline"]
+    wk = [float(r[3]) for r in rows if r[0] == "wake"]
+    assert all(w >= d - 1e-6 for d, w in zip(dl, wk))
+    assert abs(dl[0] - time.time()) < 60  # wall clock
+    n_safe = rig.stats.frames_sent - len(sends)
+    assert n_safe in (4, 5)  # the safe-state frames (not in the timing log)
+
+
+def test_cli_timing_and_gc_options_parse():
+    from tcu_service.cli import build_parser
+
+    a = build_parser().parse_args(["run", "--rt-priority", "50", "--gc", "off", "--timing-log", "t.csv"])
+    assert (a.rt_priority, a.gc, a.timing_log) == (50, "off", "t.csv")
+    a = build_parser().parse_args(["run"])
+    assert (a.rt_priority, a.gc, a.timing_log) == (None, "freeze", None)

@@ -431,3 +431,45 @@ def test_timing_figures_on_a_synthetic_log():
     assert m["count"] == 200 and m["dev_max_ms"] == pytest.approx(2.0, abs=1e-6)
     lat = f["sensor_to_command_latency_ms"]
     assert lat["p50"] == pytest.approx(4.0, abs=1e-6)
+
+
+def test_tcu_sent_frames_prefers_the_tcus_own_counter():
+    from tcu_bench.twoproc import tcu_sent_frames
+
+    new = ("tcu-service: stopped after 6122 cycles, 0 overruns, 0 send errors, 30501 frames sent, "
+           "tick lateness p50 0.044 p99 2.355 max 4.699 ms; safe-state frames sent")
+    assert tcu_sent_frames(["x", new]) == 30501
+    old = "tcu-service: stopped after 10 cycles, 0 overruns, 0 send errors; safe-state frames sent"
+    assert tcu_sent_frames([old]) == 55
+
+
+def test_tcu_timing_figures_separate_ticker_and_receiver(tmp_path):
+    """Synthetic timing log + logger frames: lateness, send offsets and kernel − send come out."""
+    from tcu_bench.twoproc import read_tcu_timing, tcu_timing_figures
+
+    rows = ["kind,cycle,arbitration_id,t_wall,data_hex"]
+    frames = []
+    for k in range(100):
+        d = 1000.0 + 0.010 * k
+        late = 0.003 if k == 40 else 0.0001
+        rows += [f"deadline,{k},-1,{d:.7f},", f"wake,{k},-1,{d + late:.7f},", f"stepped,{k},-1,{d + late + 0.0003:.7f},"]
+        rows.append(f"rx,{k - 1},208,{d - 0.004:.7f},")  # ESC frame 4 ms before cycle k, used by cycle k
+        for j, fid in enumerate((0x100, 0x110)):
+            ts = d + late + 0.0004 + 0.00002 * j
+            data = bytes([k % 16, j])
+            rows.append(f"send,{k},{fid},{ts:.7f},{data.hex()}")
+            frames.append((ts - 0.000003, fid, data))  # kernel timestamp: inside sendto
+    rows += ["gc_start,7,0,1000.0705000,", "gc_stop,7,0,1000.0705500,"]
+    path = tmp_path / "tcu_timing.csv"
+    path.write_text("\n".join(rows) + "\n")
+    f = tcu_timing_figures(read_tcu_timing(path), frames)
+    assert f["tick_lateness_ms"]["max"] == pytest.approx(3.0, abs=1e-3)
+    assert f["tick_lateness_ms"]["p50"] == pytest.approx(0.1, abs=1e-3)
+    assert f["step_ms"]["p50"] == pytest.approx(0.3, abs=1e-3)
+    assert f["send_offset_ms"]["TCU_ClutchCmd"]["p50"] == pytest.approx(0.52, abs=1e-3)
+    assert f["sender_period_dev_ms"]["TCU_MotorTorqueReq"]["max"] == pytest.approx(2.9, abs=1e-3)
+    assert f["kernel_minus_send_ms"]["TCU_MotorTorqueReq"]["p50"] == pytest.approx(-0.003, abs=1e-4)
+    assert f["sent_frames_not_found_in_logger"] == 0
+    lat = f["sensor_to_consuming_command_ms"]["ESC_WheelSpeeds"]
+    assert lat["p50"] == pytest.approx(4.5, abs=1e-3) and lat["max"] == pytest.approx(7.4, abs=1e-3)
+    assert f["gc"] == {"pauses": 1, "max_ms": pytest.approx(0.05, abs=1e-3), "inside_a_cycle": 1}
