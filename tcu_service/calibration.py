@@ -36,6 +36,10 @@ class ClutchMapCalibration:
     friction_coefficient: float = 0.30
     friction_faces: int = 2
     mean_radius_m: float = 0.095
+    # Dry-clutch friction rises with the slip speed (clutch test-bench characteristic):
+    # μ(ω_s) = μ · (1 + g · tanh(|ω_s| / ω_ref)); g = 0 gives the slip-independent map.
+    mu_slip_gain: float = 0.05
+    mu_slip_ref_rad_s: float = 50.0
 
 
 @dataclass(frozen=True)

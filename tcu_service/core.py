@@ -24,9 +24,11 @@ Commands per phase (clutch k drives input shaft k: odd gears on 1, even on 2):
   so the speed change starts together with the inertia-phase references (actuator lag ≈ 25 ms).
 * INERTIA_PHASE: ``InertiaPhaseControl.start`` with the torques commanded at the end of the torque
   phase (bumpless), then ``step`` every cycle until ``done``; off-going clutch fully open.
-* LOCKUP (``lockup_s``): on-coming clutch ramped to the clamp position in ``lockup_clamp_s``,
-  input torque returned smoothly (cosine blend) to the driver demand, then intervention off;
-  off-going shaft to neutral.
+* LOCKUP (``lockup_s``): soft close (on-coming clutch torque raised at ``lockup_soft_rate_nm_s``
+  until the measured slip is ≈ 0), then ramped to the clamp position in ``lockup_clamp_s``; input
+  torque returned smoothly (cosine blend over ``lockup_blend_s``) to the driver demand plus the
+  motor's active damping of the shuffle ``−K (ω_o − ω_w)`` from CAN speeds (faded out at the end),
+  then intervention off; off-going shaft to neutral.
 
 Motor request = requested input torque − actual engine torque (the guard clips it to the MCU limit
 and slew-limits it). Only power-on upshifts n → n+1 (n = 1..5) are built; anything else sets
@@ -64,16 +66,53 @@ class CoreConfig:
     # before the reference starts (actuator lag behind the release command) and the lock-up clamp
     # closes the last few rpm ≈ 35 ms after it ends (measured on upshift_1_2 in the bench). The
     # reference is shortened by this lead so the *measured* inertia phase meets the HCU's target.
-    inertia_time_lead_s: float = 0.06
+    # Re-measured (bench, upshift_1_2 and upshift_2_3) with the soft lock-up, the μ(slip) compensation
+    # and the clutch-ramp lead below: 0.06 → 0.03 s (the off-going clutch now lets go only ≈ 10 ms
+    # before the references start, the soft lock-up adds ≈ 35 ms at the end).
+    inertia_time_lead_s: float = 0.03
+    # Output-torque reference of the inertia phase (reference shaping for jerk): no mid-phase hump
+    # (β = 0; the seed's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
+    # transition (peak rate π/2·ΔT/T, the lowest of the zero-end-rate shapes; quintic: 1.875·ΔT/T)
+    # spanning the whole *measured* inertia-phase target (not the shortened slip reference), since
+    # vehicle jerk is proportional to the output-torque rate.
+    inertia_torque_rise_fraction: float = 0.0
+    inertia_torque_profile: str = "cosine"
     # Off-going clutch capacity floor during the handover, × its quasi-static load T_in − T_c,on.
     # 0 = off: the ramp alone. In a power-on upshift the accelerating engine's inertia torque
     # (J_in ω̇_in ≈ 28 N·m on upshift_1_2) relieves the off-going clutch, whose real load falls to 0 at
     # r = 1; holding 1.2 × the quasi-static load kept it stuck into the speed change (bench: torque
     # RMS error 31 → 114 N·m, peak jerk 6.1 → 7.0 m/s³), so it is off by default.
     handover_hold_margin: float = 0.0
+    # The clutch actuators answer ≈ 30 ms after a command (CAN cycle + position lag), the motor
+    # ≈ 10 ms: the on-coming clutch ramp of the torque phase runs this much *ahead* of the motor's
+    # assist ramp so both torques arrive together. Otherwise the motor's surplus leaves through the
+    # still-stuck off-going clutch at the larger ratio: T_o rose ≈ 130 N·m above T_pre (1→2) and fell
+    # back at the release (peak jerk 4.6 → 3.0 m/s³ nominal, 5.6 → 3.2 m/s³ with mass −20 %).
+    # Bench: 0.02 s; 0.015 s: torque RMS error 51 N·m (late release), 0.025–0.03 s: H∞ ff0.3
+    # second-half torque error 5.1–5.6 % (> 5 %). A sensitive calibration (see docs/RESULTS.md).
+    torque_phase_clutch_lead_s: float = 0.02
     min_inertia_reference_s: float = 0.15
+    slip_compensation_blend_s: float = 0.10
+    reference_anchor_samples: int = 4  # output-torque reference starts at the mean of this many estimates
     locked_slip_rad_s: float = 1.5  # |ω_in − ω_shaft| below this: that clutch is taken as stuck
     observer_measured_clutch: bool = True  # observer input: map(measured position), not the command
+    # Soft lock-up: the TCU declares lock-up at a few rpm of (measured, one cycle old) slip; clamping
+    # then at once closes that slip in ≈ 20 ms (≈ 100 rad/s² at the 10 rpm mark). Instead the
+    # on-coming clutch torque first rises from its inertia-phase value at this rate until the
+    # measured slip is below ``lockup_soft_slip_rad_s`` (at most ``lockup_soft_max_s``), and only
+    # then is ramped to the clamp position. The end slope of the slip is ≈ √(2 ω_s ṫ/J_in).
+    # 0 = off (clamp ramp from the start of LOCKUP).
+    lockup_soft_rate_nm_s: float = 150.0
+    lockup_soft_slip_rad_s: float = 0.3
+    lockup_soft_max_s: float = 0.12
+    # Active damping of the driveline shuffle after lock-up ("anti-jerk"): during LOCKUP the motor
+    # adds ``−K (ω_o − ω_w)``, the twist rate of the drive shafts measured on CAN (output-shaft speed
+    # = on-coming input-shaft speed / i_on from TSS, wheel speed from ABS). ``K`` is chosen so the
+    # rigid-mass two-inertia shuffle mode gets this damping ratio in total (0 = off); the nominal
+    # mode has ζ ≈ 0.15 from the shaft damping alone.
+    active_damping_ratio: float = 0.6
+    active_damping_fade_s: float = 0.10  # gain faded out (cosine) over the last part of LOCKUP
+    active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
 
 
 @functools.lru_cache(maxsize=4)
@@ -139,10 +178,14 @@ class TcuController:
         self._output_torque_pre = 0.0  # output-torque estimate when the torque phase starts
         self._lockup_from_torque = 0.0
         self._lockup_from_mm = 0.0
+        self._lockup_from_clutch_nm = 0.0
+        self._lockup_soft_end_s: float | None = None  # elapsed LOCKUP time when the soft close ended
         self._slip_ref = 0.0
         self._torque_ref = 0.0
         self._last: TcuOutputs | None = None
         self._was_started = False
+        self._damping_gain: dict[int, float] = {}
+        self._torque_est_hist: list[float] = []  # torque-phase estimates (reference anchor)
 
     # ------------------------------------------------------------------ helpers
     def clamp_torque_nm(self, inputs: TcuInputs) -> float:
@@ -172,8 +215,47 @@ class TcuController:
         # the engine down (start the speed change) against the still-stuck off-going clutch
         return t_in, ratio * min(t_on_end, t_in)
 
-    def _position(self, torque_nm: float) -> float:
-        return self.clutch_map.position_mm(torque_nm)
+    def active_damping_gain(self, gear: int) -> float:
+        """Motor damping gain ``K`` (N·m per rad/s of ``ω_o − ω_w``) in ``gear`` (calibration only).
+
+        Locked driveline as two inertias at the output shaft, ``J₁ = J_in i² + J_t`` (power source and
+        shafts) and ``J_v``, coupled by ``k_o, c_o``. A motor torque ``T_m = −K ż`` (``z`` the twist)
+        acts on ``J₁`` only, so the twist obeys ``z̈ + (c_o/J_eq + i K/J₁) ż + (k_o/J_eq) z = 0`` with
+        ``J_eq = J₁J_v/(J₁+J_v)``: ``ζ = (c_o + i K J_eq/J₁) / (2 √(k_o J_eq))``.
+        """
+        zeta = self.config.active_damping_ratio
+        if zeta <= 0.0 or gear == 0:
+            return 0.0
+        cal = self.cal
+        i = cal.overall_ratio(gear)
+        j1 = cal.input_inertia_kg_m2 * i * i + cal.shaft_inertia_kg_m2 * i * i
+        jv = cal.vehicle_inertia_kg_m2
+        j_eq = j1 * jv / (j1 + jv)
+        c_need = 2.0 * zeta * math.sqrt(cal.shaft_stiffness_nm_rad * j_eq) - cal.shaft_damping_nm_s_rad
+        return max(0.0, c_need * j1 / (j_eq * i))
+
+    def _active_damping(self, inputs: TcuInputs, gear: int, elapsed_s: float, duration_s: float) -> float:
+        """Damping torque to add to the input-torque request during LOCKUP (0 if signals invalid)."""
+        k = self._damping_gain.get(gear)
+        if k is None:
+            k = self._damping_gain[gear] = self.active_damping_gain(gear)
+        if k == 0.0 or not (inputs.wheels_validity.valid and inputs.shafts_validity.valid):
+            return 0.0
+        twist_rate = self._output_speed(inputs, gear) - inputs.wheel_speed_rad_s
+        fade_s = self.config.active_damping_fade_s
+        w = 1.0 - _smooth((elapsed_s - (duration_s - fade_s)) / fade_s) if fade_s > 0 else 1.0
+        cap = self.config.active_damping_max_nm
+        return w * min(cap, max(-cap, -k * twist_rate))
+
+    def _position(self, torque_nm: float, slip_rad_s: float | None = None) -> float:
+        """Actuator position for a clutch torque; with ``slip_rad_s`` (measured) the calibrated rise
+        of the friction coefficient with slip is compensated."""
+        return self.clutch_map.slipping_position_mm(torque_nm, slip_rad_s)
+
+    @staticmethod
+    def _clutch_slip(inputs: TcuInputs, clutch: int) -> float:
+        """Measured slip of clutch ``clutch`` (drives shaft ``clutch``): ``ω_in − ω_shaft``."""
+        return inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(clutch)
 
     def _motor_limit(self, inputs: TcuInputs) -> float:
         return max(0.0, min(inputs.motor_torque_limit_nm, self.cal.motor_torque_max_nm))
@@ -200,7 +282,8 @@ class TcuController:
         """Slipping clutch torque for the observer: the calibrated map at the *measured* position
         when CAS is valid (the actuator lags its command by ≈ 25 ms), else the last command."""
         if self.config.observer_measured_clutch and inputs.clutch_validity.valid:
-            return self.clutch_map.torque_nm(inputs.clutch_position_mm(clutch))
+            return self.clutch_map.slipping_torque_nm(inputs.clutch_position_mm(clutch),
+                                                      self._clutch_slip(inputs, clutch))
         return self._cmd_clutch[clutch]
 
     def _observe(self, inputs: TcuInputs) -> float:
@@ -358,7 +441,10 @@ class TcuController:
             target = inputs.inertia_time_target_s or self.config.default_inertia_time_s
             duration = max(self.config.min_inertia_reference_s, target - self.config.inertia_time_lead_s)
             self.ipc = InertiaPhaseControl(self.cal, plan.from_gear, plan.to_gear, self.mode.kind,
-                                           self.ff_error, ts_s=self.config.ts_s, duration_s=duration)
+                                           self.ff_error, ts_s=self.config.ts_s, duration_s=duration,
+                                           torque_rise_fraction=self.config.inertia_torque_rise_fraction,
+                                           torque_profile=self.config.inertia_torque_profile,
+                                           torque_duration_s=max(duration, target))
 
         plan = seq.plan
         assert plan is not None
@@ -366,6 +452,7 @@ class TcuController:
             if inputs.shaft_gear(plan.on_shaft) == plan.to_gear:
                 self._clamp_at_handover = self.clamp_torque_nm(inputs)
                 self._output_torque_pre = self._torque_est
+                self._torque_est_hist = []
                 seq.preselect_confirmed(clock)
             elif seq.preselect_timed_out(clock):
                 seq.abort(clock)
@@ -383,6 +470,10 @@ class TcuController:
         if seq.phase is ShiftPhase.TORQUE_PHASE:
             ratio = seq.torque_phase_ratio(clock)
             t_in, t_on = self._handover_torques(inputs, plan.from_gear, plan.to_gear, ratio)
+            lead_s = self.config.torque_phase_clutch_lead_s
+            if lead_s > 0.0:  # on-coming clutch ramp ahead of the motor by the actuator lag difference
+                r_c = min(1.0, max(0.0, (seq.elapsed(clock) + lead_s) / seq.timing.torque_phase_s))
+                t_on = self._handover_torques(inputs, plan.from_gear, plan.to_gear, r_c)[1]
             # the actuators lag their targets (≈ 25 ms + rate limit): after the ramps, hold until
             # the off-going clutch is *measured* below the kiss point, so the speed change starts
             # together with the inertia-phase references (bounded by release_settle_s)
@@ -397,12 +488,20 @@ class TcuController:
                 positions = {k: self._position(v) for k, v in clutch.items()}
                 self._slip_ref = self._slip(inputs, plan.to_gear)
                 self._torque_ref = self._torque_est
+                self._torque_est_hist.append(self._torque_est)
+                del self._torque_est_hist[:-self.config.reference_anchor_samples]
                 return self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
                                      input_torque=t_in, slip_gear=plan.to_gear)
             assert self.ipc is not None
+            # the torque reference starts at the mean estimate of the last cycles, not at one sample:
+            # the observer switches mode as the off-going clutch starts to slip, and a one-sample
+            # jump there (≈ 50 N·m seen on upshift_1_2) would offset the whole reference
+            hist = self._torque_est_hist
+            t_o_start = sum(hist) / len(hist) if hist else self._torque_est
             self.ipc.start(clock, self._slip(inputs, plan.to_gear), self._torque_est, t_in, t_on,
                            self.cal.road_load_torque_nm(inputs.wheel_speed_rad_s),
-                           driver_input_torque_nm=inputs.driver_torque_nm)
+                           driver_input_torque_nm=inputs.driver_torque_nm,
+                           reference_output_torque_nm=t_o_start)
             seq.torque_handover_done(clock)
 
         if seq.phase is ShiftPhase.INERTIA_PHASE:
@@ -414,12 +513,19 @@ class TcuController:
             self._slip_ref = cmd.slip_ref_rad_s
             self._torque_ref = cmd.output_torque_ref_nm
             clutch = {plan.on_shaft: cmd.oncoming_clutch_torque_nm, plan.off_shaft: 0.0}
-            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm), plan.off_shaft: 0.0}
+            # the calibrated μ(slip) rise is compensated in the inertia phase, faded in so the
+            # position does not step at the handover (the torque phase uses the plain map)
+            blend = self.config.slip_compensation_blend_s
+            w = min(1.0, seq.elapsed(clock) / blend) if blend > 0 else 1.0
+            f = 1.0 + w * (self.clutch_map.slip_factor(self._clutch_slip(inputs, plan.on_shaft)) - 1.0)
+            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm / f), plan.off_shaft: 0.0}
             if not cmd.done:
                 return self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
                                      input_torque=cmd.input_torque_nm, slip_gear=plan.to_gear)
             self._lockup_from_torque = cmd.input_torque_nm
             self._lockup_from_mm = positions[plan.on_shaft]
+            self._lockup_from_clutch_nm = cmd.oncoming_clutch_torque_nm
+            self._lockup_soft_end_s = None if self.config.lockup_soft_rate_nm_s > 0.0 else 0.0
             self.ipc = None
             seq.lockup(clock)
 
@@ -428,10 +534,23 @@ class TcuController:
         e = seq.elapsed(clock)
         clamp_t = self.clamp_torque_nm(inputs)
         clamp_mm = self._position(clamp_t)
-        a = min(1.0, e / timing.lockup_clamp_s) if timing.lockup_clamp_s > 0 else 1.0
-        on_mm = self._lockup_from_mm + a * (clamp_mm - self._lockup_from_mm)
-        b = _smooth(e / timing.lockup_s) if timing.lockup_s > 0 else 1.0
+        c = self.config
+        if self._lockup_soft_end_s is None:
+            soft_nm = self._lockup_from_clutch_nm + c.lockup_soft_rate_nm_s * e
+            if (abs(self._slip(inputs, plan.to_gear)) <= c.lockup_soft_slip_rad_s
+                    or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
+                self._lockup_soft_end_s = e
+                self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
+            else:
+                on_mm = self._position(soft_nm)
+        if self._lockup_soft_end_s is not None:
+            e_c = e - self._lockup_soft_end_s
+            a = min(1.0, e_c / timing.lockup_clamp_s) if timing.lockup_clamp_s > 0 else 1.0
+            on_mm = self._lockup_from_mm + a * (clamp_mm - self._lockup_from_mm)
+        blend_s = timing.lockup_s if timing.lockup_blend_s is None else timing.lockup_blend_s
+        b = _smooth(e / blend_s) if blend_s > 0 else 1.0
         t_in = self._lockup_from_torque + b * (inputs.driver_torque_nm - self._lockup_from_torque)
+        t_in += self._active_damping(inputs, plan.to_gear, e, timing.lockup_s)
         gears = {plan.off_shaft: 0, plan.on_shaft: plan.to_gear}
         self._slip_ref = 0.0
         self._torque_ref = self._torque_est

@@ -45,6 +45,9 @@ class SequencerTiming:
     # motor torque returned to the driver demand by a cosine blend over this time: ≈ 1.5 periods of
     # the ≈ 24 rad/s shuffle mode after lock-up, where that blend excites the mode least
     lockup_s: float = 0.40
+    # the blend itself may be shorter than the LOCKUP phase: the core's active damping of the shuffle
+    # (CoreConfig.active_damping_ratio) runs for all of ``lockup_s``; None = ``lockup_s``
+    lockup_blend_s: float | None = 0.25
 
 
 def refusal_reason(current_gear: int, target_gear: int) -> str | None:

@@ -259,18 +259,11 @@ def test_nominal_inertia_phase_duration(nominal_kpis):
     assert nominal_kpis["inertia_phase_s"] == pytest.approx(0.40, abs=0.02)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "target not met: peak jerk 6.1 m/s³ (upshift_1_2, H∞, nominal). Peak at the off-going clutch "
-    "release: its actuator lags the release command by ≈ 25 ms, so the output torque dips ≈ 60 N·m "
-    "and rebounds as the speed change starts; the physical floor implied by the 0.72 m/s² "
-    "acceleration change over the shift is ≈ 2.2 m/s³"))
 def test_nominal_peak_jerk(nominal_kpis):
+    """Met since the reference shaping (cosine output-torque transition over the whole 0.40 s
+    target, no mid-phase hump) and the on-coming clutch ramp running 20 ms ahead of the motor in
+    the torque phase: 3.03 m/s³ measured (was 6.13)."""
     assert nominal_kpis["peak_jerk_m_s3"] <= 5.0
-
-
-def test_nominal_peak_jerk_no_worse_than_measured(nominal_kpis):
-    """Regression bound at the measured value (6.1 m/s³) until the target above is met."""
-    assert nominal_kpis["peak_jerk_m_s3"] <= 6.5
 
 
 def test_nominal_lockup_slip_acceleration(nominal_kpis):
@@ -298,12 +291,19 @@ def _energy_floor_j(trace_dir: Path, k: dict) -> tuple[float, float]:
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "physically infeasible with the seed's references: keeping T_o ≥ its post-shift level needs "
-    "T_c2 ≥ T_post/i_2 ≈ 825/9.285 ≈ 89 N·m; a symmetric slip profile from ω_s0 over 0.40 s then "
-    "dissipates ≥ 89·ω_s0·0.2 J = 2.4 kJ at ω_s0 = 134 rad/s (measured 4.1 kJ in all on upshift_1_2), "
-    "before the torque phase adds ½·89·ω_s0·t_tp; see test_friction_energy_floor_exceeds_target"))
+    "physically infeasible: keeping T_o at least at its post-shift level (824 N·m measured) needs "
+    "T_c2 ≥ T_post/i_2 = 824/9.285 = 88.8 N·m over the inertia phase, whose slip integral is "
+    "∫ω_s dt = 23.7 rad (ω_s0 = 131 rad/s, 0.41 s): ≥ 2.10 kJ; the torque-phase handover (T_c2 "
+    "ramped 0 → T_pre/i_2 = 125 N·m at ≈ 125 rad/s slip over 0.1 s) adds ≥ ½·125·125·0.1 = 0.78 kJ: "
+    "floor ≈ 2.9 kJ. Measured 4.38 kJ on upshift_1_2, H∞ nominal (1.49 kJ torque phase, 2.89 kJ "
+    "inertia phase); see test_friction_energy_floor_exceeds_target"))
 def test_nominal_friction_energy(nominal_kpis):
     assert nominal_kpis["friction_energy_j"] <= 2000.0
+
+
+def test_nominal_friction_energy_no_worse_than_measured(nominal_kpis):
+    """Regression bound slightly above the measured 4.38 kJ while the 2 kJ target is infeasible."""
+    assert nominal_kpis["friction_energy_j"] <= 4600.0
 
 
 def test_friction_energy_floor_exceeds_target(nominal, nominal_kpis):
@@ -313,18 +313,41 @@ def test_friction_energy_floor_exceeds_target(nominal, nominal_kpis):
     assert nominal_kpis["friction_energy_j"] >= 0.9 * floor
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "target not met: post-lock oscillation 3.9 % (upshift_1_2, H∞, nominal). The shuffle mode in "
-    "2nd (24 rad/s, ζ ≈ 0.15 measured) keeps 35 % of its lock-up amplitude 0.3 s later; ≤ 2 % needs "
-    "≤ 24 N·m of output-torque error at lock-up or active damping by the motor after lock-up"))
 def test_nominal_post_lock_oscillation(nominal_kpis):
+    """Met since the motor's active damping of the shuffle during LOCKUP: 0.71 % (was 3.9 %)."""
     assert nominal_kpis["post_lock_oscillation_pct"] is not None
     assert nominal_kpis["post_lock_oscillation_pct"] <= 2.0
 
 
-def test_nominal_post_lock_oscillation_no_worse_than_measured(nominal_kpis):
-    """Regression bound at the measured value (3.9 %) until the target above is met."""
-    assert nominal_kpis["post_lock_oscillation_pct"] <= 4.5
+@pytest.fixture(scope="session")
+def upshift_2_3_kpis(tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("upshift_2_3")
+    _simulate(out, "--scenario", "upshift_2_3", "--log-format", "log")
+    return json.loads((out / "kpis.json").read_text())
+
+
+def test_upshift_2_3_nominal_targets(upshift_2_3_kpis):
+    """H∞ nominal targets on 2→3 (measured: 0.408 s, 2.45 m/s³, 14.3 rad/s², 0.41 %)."""
+    k = upshift_2_3_kpis
+    assert k["shift_completed"] is True and k["safe_state"] is False
+    assert k["tcu_cycle_overruns"] == 0 and k["e2e_errors"] == 0
+    assert k["inertia_phase_s"] == pytest.approx(0.40, abs=0.02)
+    assert k["peak_jerk_m_s3"] <= 5.0
+    assert k["lockup_slip_accel_rad_s2"] <= 50.0
+    assert k["post_lock_oscillation_pct"] <= 2.0
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "infeasible as for 1→2: T_c1 ≥ T_post/i_3 = 549/5.742 = 95.6 N·m over a slip integral of "
+    "25.7 rad (ω_s0 = 135 rad/s) is ≥ 2.46 kJ before the torque-phase handover; measured 5.38 kJ "
+    "on upshift_2_3"))
+def test_upshift_2_3_friction_energy(upshift_2_3_kpis):
+    assert upshift_2_3_kpis["friction_energy_j"] <= 2000.0
+
+
+def test_upshift_2_3_friction_energy_no_worse_than_measured(upshift_2_3_kpis):
+    """Regression bound slightly above the measured 5.38 kJ."""
+    assert upshift_2_3_kpis["friction_energy_j"] <= 5600.0
 
 
 # ------------------------------------------------------------------------------ compare

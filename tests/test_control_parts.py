@@ -336,3 +336,18 @@ def test_inertia_phase_api_errors():
     for k in range(1, 80):
         cmd = c.step(1.0 + 0.01 * k, 134.0, 917.0, 270.0, -70.0, 300.0)
     assert cmd.done and cmd.timed_out
+
+
+def test_cosine_torque_profile_over_its_own_duration():
+    from tcu_service.control.reference import InertiaReference
+
+    ref = InertiaReference(130.0, 1200.0, 0.34, 0.0, final_output_torque_nm=820.0,
+                           torque_profile="cosine", torque_duration_s=0.40)
+    assert ref.sample(0.0).output_torque_nm == 1200.0
+    assert ref.sample(0.0).output_torque_rate_nm_s == 0.0
+    assert ref.sample(0.20).output_torque_nm == pytest.approx(1010.0)
+    # the torque transition continues after the slip reference (0.34 s) and ends at 0.40 s
+    assert ref.sample(0.37).output_torque_nm > 820.0
+    assert ref.sample(0.40).output_torque_nm == 820.0
+    peak = max(abs(ref.sample(0.001 * i).output_torque_rate_nm_s) for i in range(400))
+    assert peak == pytest.approx(math.pi / 2 * 380.0 / 0.40, rel=1e-3)

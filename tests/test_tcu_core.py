@@ -469,3 +469,22 @@ def test_rest_bus_lost_during_a_shift_is_safe_state(controller_factory):
     sim.run_until(ShiftPhase.TORQUE_PHASE)
     gone = {f"{n}_validity": _lost(0.11) for n in ("hcu", "engine", "motor", "wheels", "clutch", "shafts")}
     assert sim.step(**gone).safe_state
+
+
+def test_active_damping_gain_gives_the_configured_shuffle_damping():
+    import math
+
+    from tcu_service.calibration import NOMINAL
+    from tcu_service.core import CoreConfig, TcuController
+
+    ctl = TcuController(NOMINAL, "pd")
+    cal = NOMINAL
+    i = cal.overall_ratio(2)
+    j1 = (cal.input_inertia_kg_m2 + cal.shaft_inertia_kg_m2) * i * i
+    jv = cal.vehicle_inertia_kg_m2
+    j_eq = j1 * jv / (j1 + jv)
+    k = ctl.active_damping_gain(2)
+    zeta = (cal.shaft_damping_nm_s_rad + i * k * j_eq / j1) / (2.0 * math.sqrt(cal.shaft_stiffness_nm_rad * j_eq))
+    assert zeta == pytest.approx(ctl.config.active_damping_ratio)
+    off = TcuController(NOMINAL, "pd", config=CoreConfig(active_damping_ratio=0.0))
+    assert off.active_damping_gain(2) == 0.0

@@ -89,6 +89,12 @@ class InertiaPhaseControl:
         Relative output-torque rise of the reference at mid-phase.
     lockup_slip_rad_s, lockup_slip_rate_rad_s2, timeout_s : float
         End-of-phase thresholds (see module docstring).
+    torque_profile : {"quintic", "cosine"}
+        Shape of the output-torque transition (:class:`InertiaReference`).
+    torque_duration_s : float, optional
+        Duration of the output-torque transition (default ``duration_s``).
+    landing_fraction : float
+        ``τ_L/T`` of the soft-landing slip profile (:class:`InertiaReference`).
     ff_preview_s : float, optional
         The feed-forward uses the references this far ahead (default ``1.5 Ts``: one sample of CAN
         delay plus half the zero-order hold), so it arrives at the driveline in time.
@@ -98,7 +104,9 @@ class InertiaPhaseControl:
                  kind: Literal["hinf", "pd"] = "hinf", ff_error: float = 0.0, ts_s: float = 0.01,
                  duration_s: float = 0.40, torque_rise_fraction: float = 0.05,
                  lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S, lockup_slip_rate_rad_s2: float = 150.0,
-                 timeout_s: float = 0.25, ff_preview_s: float | None = None) -> None:
+                 timeout_s: float = 0.25, ff_preview_s: float | None = None,
+                 torque_profile: str = "quintic", torque_duration_s: float | None = None,
+                 landing_fraction: float = 0.1) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -109,6 +117,9 @@ class InertiaPhaseControl:
         self.ts_s = float(ts_s)
         self.duration_s = float(duration_s)
         self.torque_rise_fraction = float(torque_rise_fraction)
+        self.torque_profile = torque_profile
+        self.landing_fraction = float(landing_fraction)
+        self.torque_duration_s = None if torque_duration_s is None else float(torque_duration_s)
         self.lockup_slip_rad_s = float(lockup_slip_rad_s)
         self.lockup_slip_rate_rad_s2 = float(lockup_slip_rate_rad_s2)
         self.timeout_s = float(timeout_s)
@@ -135,7 +146,8 @@ class InertiaPhaseControl:
 
     def start(self, t_s: float, slip_rad_s: float, output_torque_nm: float, input_torque_nm: float,
               oncoming_clutch_torque_nm: float, road_load_nm: float = 0.0,
-              driver_input_torque_nm: float | None = None) -> None:
+              driver_input_torque_nm: float | None = None,
+              reference_output_torque_nm: float | None = None) -> None:
         """Begin the inertia phase (bumpless: the first command equals the given torques).
 
         Exact when the first :meth:`step` is at the same ``t_s`` with the same measurements (the
@@ -159,14 +171,21 @@ class InertiaPhaseControl:
             reference ends at the predicted post-lock torque
             (:meth:`DrivelineParams.post_lock_output_torque_nm`) so lock-up brings no torque
             step; otherwise it ends where it started.
+        reference_output_torque_nm : float, optional
+            Where the output-torque reference starts (default ``output_torque_nm``), e.g. a
+            smoothed estimate; the bumpless reset still uses the error against ``output_torque_nm``.
         """
         self.t0 = float(t_s)
         self.road_load_nm = float(road_load_nm)
         final = None if driver_input_torque_nm is None else self.params.post_lock_output_torque_nm(
             driver_input_torque_nm, road_load_nm)
-        self.reference = InertiaReference(slip_rad_s, output_torque_nm, self.duration_s,
+        t_o_ref0 = output_torque_nm if reference_output_torque_nm is None else reference_output_torque_nm
+        self.reference = InertiaReference(slip_rad_s, t_o_ref0, self.duration_s,
                                           self.torque_rise_fraction, final_output_torque_nm=final,
-                                          lockup_slip_rad_s=self.lockup_slip_rad_s)
+                                          lockup_slip_rad_s=self.lockup_slip_rad_s,
+                                          torque_profile=self.torque_profile,
+                                          torque_duration_s=self.torque_duration_s,
+                                          landing_fraction=self.landing_fraction)
         r = self.reference.sample(0.0)
         uff = np.array(self.ff.torques(self.reference.sample(self.ff_preview_s), self.road_load_nm))
         e0 = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_nm])

@@ -142,6 +142,8 @@ class InertiaReference:
     landing_fraction: float = 0.1
     landing_offset_rad_s: float = 0.3
     lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S
+    torque_profile: str = "quintic"
+    torque_duration_s: float | None = None
     _landing: _SoftLanding | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -149,6 +151,10 @@ class InertiaReference:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
         if self.profile not in ("soft_landing", "smoothstep"):
             raise ValueError(f"profile must be 'soft_landing' or 'smoothstep', got {self.profile!r}")
+        if self.torque_profile not in ("quintic", "cosine"):
+            raise ValueError(f"torque_profile must be 'quintic' or 'cosine', got {self.torque_profile!r}")
+        if self.torque_duration_s is not None and not self.torque_duration_s > 0:
+            raise ValueError(f"torque_duration_s must be > 0, got {self.torque_duration_s}")
         landing = None
         if self.profile == "soft_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
             landing = _solve_soft_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
@@ -168,29 +174,41 @@ class InertiaReference:
         return (s0 * (1.0 - 3.0 * x * x + 2.0 * x**3), s0 / T * (-6.0 * x + 6.0 * x * x),
                 s0 / T**2 * (-6.0 + 12.0 * x))
 
-    def sample(self, tau_s: float) -> ReferenceSample:
-        """References at ``tau_s`` seconds since the phase started."""
-        T = self.duration_s
-        s0 = self.initial_slip_rad_s
+    def _torque(self, tau_s: float) -> tuple[float, float, float]:
+        """Output-torque reference and its two derivatives at ``tau_s`` (0 ≤ τ)."""
+        T = self.duration_s if self.torque_duration_s is None else self.torque_duration_s
         t0, t1 = self.initial_output_torque_nm, self.end_output_torque_nm
-        if tau_s < 0.0:
-            return ReferenceSample(s0, 0.0, 0.0, t0, 0.0, 0.0)
-        if tau_s >= T:  # the landing continues towards −δ; smoothstep ends at rest
-            if self._landing is None:
-                return ReferenceSample(0.0, 0.0, 0.0, t1, 0.0, 0.0)
-            return ReferenceSample(*self._landing.sample(s0, tau_s), t1, 0.0, 0.0)
-        slip, slip_rate, slip_acc = self._slip(tau_s)
+        if tau_s >= T:
+            return t1, 0.0, 0.0
         x = tau_s / T
         dt = t1 - t0
         hump = self.torque_rise_fraction * t0
-        s5 = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
-        s5_d = 30.0 * x * x * (1.0 - x) ** 2 / T
-        s5_dd = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / T**2
+        if self.torque_profile == "cosine":  # lowest peak rate (π/2 Δ/T) with zero rate at both ends
+            s5 = 0.5 - 0.5 * math.cos(math.pi * x)
+            s5_d = 0.5 * math.pi / T * math.sin(math.pi * x)
+            s5_dd = 0.5 * (math.pi / T) ** 2 * math.cos(math.pi * x)
+        else:
+            s5 = x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+            s5_d = 30.0 * x * x * (1.0 - x) ** 2 / T
+            s5_dd = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / T**2
         sp = math.sin(math.pi * x)
         to = t0 + dt * s5 + hump * sp * sp
         to_rate = dt * s5_d + hump * math.pi / T * math.sin(2.0 * math.pi * x)
         to_acc = dt * s5_dd + hump * 2.0 * math.pi**2 / T**2 * math.cos(2.0 * math.pi * x)
-        return ReferenceSample(slip, slip_rate, slip_acc, to, to_rate, to_acc)
+        return to, to_rate, to_acc
+
+    def sample(self, tau_s: float) -> ReferenceSample:
+        """References at ``tau_s`` seconds since the phase started."""
+        T = self.duration_s
+        s0 = self.initial_slip_rad_s
+        if tau_s < 0.0:
+            return ReferenceSample(s0, 0.0, 0.0, self.initial_output_torque_nm, 0.0, 0.0)
+        torque = self._torque(tau_s)
+        if tau_s >= T:  # the landing continues towards −δ; smoothstep ends at rest
+            if self._landing is None:
+                return ReferenceSample(0.0, 0.0, 0.0, *torque)
+            return ReferenceSample(*self._landing.sample(s0, tau_s), *torque)
+        return ReferenceSample(*self._slip(tau_s), *torque)
 
     @property
     def peak_slip_deceleration_rad_s2(self) -> float:
