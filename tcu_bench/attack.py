@@ -549,6 +549,10 @@ def default_cases() -> list[AttackCase]:
         AttackCase("spoof_wheels", "ESC_WheelSpeeds rewritten with valid E2E: all four wheels 60 km/h",
                    (F("spoof", ESC, T0, signals=WHEELS, value=60.0),),
                    "FaultPlausibility → SAFE_STATE ≤ 50 ms", plausibility_fault, T0, 0.05, must_safe=True),
+        AttackCase("spoof_one_wheel", "ESC_WheelSpeeds rewritten with valid E2E: WheelSpeedFL +12 km/h (3.3 m/s; "
+                   "the mean of the four moves by 0.8 m/s, below the 2 m/s tolerance)",
+                   (F("spoof", ESC, T0, signals="WheelSpeedFL", offset=12.0),),
+                   "per-wheel FaultPlausibility → SAFE_STATE ≤ 50 ms", plausibility_fault, T0, 0.05, must_safe=True),
         AttackCase("spoof_wheels_injected", "second sender: extra ESC_WheelSpeeds (60 km/h, valid E2E, next "
                    "counter) 5 ms after each genuine one",
                    (F("spoof", ESC, T0, signals=WHEELS, value=60.0, inject=True),),

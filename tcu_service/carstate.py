@@ -1,8 +1,9 @@
 """The TCU's only module that names RX signals (DESIGN §1.2): supervisor snapshot → ``TcuInputs``.
 
-Converts CAN units to SI (rpm → rad/s, km/h → m/s and wheel rad/s, ms → s) and attaches the
-per-message validity computed from the :class:`tcu_service.supervision.RxSupervisor` snapshot.
-Values of an invalid message are the last valid ones (the supervisor only publishes OK frames).
+Converts CAN units to SI (rpm → rad/s, km/h → m/s and wheel rad/s, ms → s; the four wheel
+speeds individually and their mean) and attaches the per-message validity computed from the
+:class:`tcu_service.supervision.RxSupervisor` snapshot. Values of an invalid message are the last
+OK ones (the supervisor only publishes OK frames).
 """
 
 from __future__ import annotations
@@ -36,15 +37,22 @@ _EMPTY: Mapping[str, float] = {}
 def validity(status: MessageStatus, t_s: float, last_error_s: float | None) -> InputValidity:
     """Validity of one message at ``t_s`` (see :class:`tcu_service.types.InputValidity`).
 
+    ``stale_s`` is :meth:`MessageStatus.invalid_for_s`: the time since the last *good* frame of
+    the message (length, CRC and range passed, counter not REPEATED), which is the clock of the
+    100 ms SAFE_STATE rule (DESIGN §4.2 as decided for issue 8). A message that is INVALID only
+    because its E2E_SM is still collecting clean frames after a swap or a loss keeps receiving
+    good frames, so its clock stays below one cycle; silence, CRC / length / range errors and a
+    frozen counter do not refresh it. ``valid`` stays False until the E2E_SM is VALID again
+    (no new shift; the values are the last OK ones, see the module docstring).
+
     ``last_error_s`` is the arrival time of the last frame of the message that failed a check;
     it tells an E2E fault (frames arrive, but bad) from a timeout (no frames).
     """
     if status.valid:
         return VALID
-    times = [x for x in (status.rx_time_s, status.last_valid_time_s) if x is not None]
-    stale = t_s - min(times) if times else math.inf
+    stale = status.invalid_for_s(t_s)
     e2e = last_error_s is not None and t_s - last_error_s < E2E_ERROR_WINDOW_S
-    if not status.ever_valid and not times and not e2e:
+    if not status.ever_valid and stale == math.inf and not e2e:
         return INVALID
     return InputValidity(valid=False, ever_valid=status.ever_valid, stale_s=max(stale, 0.0), e2e_fault=e2e)
 
@@ -68,11 +76,10 @@ def read_inputs(
     esc = st[ESC_WHEEL_SPEEDS].values or _EMPTY
     cas = st[CAS_CLUTCH].values or _EMPTY
     tss = st[TSS_SHAFTS].values or _EMPTY
-    wheel_kmh = 0.25 * (
-        esc.get("WheelSpeedFL", 0.0) + esc.get("WheelSpeedFR", 0.0)
-        + esc.get("WheelSpeedRL", 0.0) + esc.get("WheelSpeedRR", 0.0)
-    )
-    vehicle_speed = wheel_kmh * KMH_TO_M_S
+    fl, fr = float(esc.get("WheelSpeedFL", 0.0)), float(esc.get("WheelSpeedFR", 0.0))
+    rl, rr = float(esc.get("WheelSpeedRL", 0.0)), float(esc.get("WheelSpeedRR", 0.0))
+    vehicle_speed = 0.25 * (fl + fr + rl + rr) * KMH_TO_M_S
+    wheels_m_s = (fl * KMH_TO_M_S, fr * KMH_TO_M_S, rl * KMH_TO_M_S, rr * KMH_TO_M_S)
     return TcuInputs(
         target_gear=int(hcu.get("TargetGear", 0)),
         driver_torque_nm=float(hcu.get("DriverTorqueDemand", 0.0)),
@@ -99,4 +106,5 @@ def read_inputs(
         clutch_validity=v[CAS_CLUTCH],
         shafts_validity=v[TSS_SHAFTS],
         e2e_error_count=supervisor.counters().e2e_errors,
+        wheel_speeds_m_s=wheels_m_s,
     )

@@ -456,8 +456,9 @@ class TcuMonitors:
     def cycle(self, inputs, t_s: float, last_outputs=None) -> MonitorFlags:
         timing = self.interarrival.tick(t_s).fault
         v = inputs.vehicle_speed_m_s
+        wheels = getattr(inputs, "wheel_speeds_m_s", None) or (v, v, v, v)  # per wheel (carstate)
         plaus = self._note("plausibility", self.wheel_shaft.check(
-            (v, v, v, v), ((inputs.shaft1_speed_rad_s, inputs.shaft1_gear), (inputs.shaft2_speed_rad_s, inputs.shaft2_gear)),
+            wheels, ((inputs.shaft1_speed_rad_s, inputs.shaft1_gear), (inputs.shaft2_speed_rad_s, inputs.shaft2_gear)),
             valid=inputs.wheels_validity.valid and inputs.shafts_validity.valid))
         plaus |= self._note("plausibility", self.motor_engine.check(
             inputs.motor_speed_rad_s, inputs.engine_speed_rad_s,

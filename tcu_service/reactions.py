@@ -15,9 +15,9 @@ a message not VALID (≈30 ms)                          ``FaultRxTimeout`` (+ ``
                                                       keep arriving but fail checks);
                                                       ``new_shift_allowed`` False; a running shift
                                                       holds (``inputs_ok`` False)
-a required input stale ≥ 100 ms (after start-up)      SAFE_STATE (latched); but if *all* inputs
-                                                      are invalid and no shift runs (the other
-                                                      side restarts, issue 7): back to the
+a required input invalid ≥ 100 ms (after start-up)    SAFE_STATE (latched); but if *all* inputs
+  — measured from its last *good* frame               are invalid and no shift runs (the other
+  (``InputValidity.stale_s``, see below)              side restarts, issue 7): back to the
                                                       start-up wait, no SAFE_STATE
 plausibility: |v_wheel − r_w·ω_shaft/i_gear| > 2 m/s  SAFE_STATE after 3 consecutive cycles,
   on a shaft with a gear engaged                      ``FaultPlausibility``
@@ -29,6 +29,20 @@ cycle overrun                                         ``CycleOverruns`` +1; ``Fa
 flooded input ID (inter-arrival monitor)              ``FaultTiming`` for one second
 clutch actuator fault bit (CAS)                       ``FaultActuator``; no new shift
 ====================================================  ==============================================
+
+The 100 ms clock (DESIGN §4.2 "a required input invalid ≥ 100 ms", as decided for issue 8) runs
+from the last *good* frame of the message: one that passed the length, CRC and range checks and
+whose alive counter was not REPEATED (``MessageStatus.invalid_for_s``; a WRONGSEQUENCE frame after
+a loss or a swap is good, though its values are not published). It does not run from the last
+instant the E2E_SM was VALID: after a swapped pair the E2E_SM is INVALID until 5 clean frames
+arrived, and repeated swaps would otherwise trip SAFE_STATE while intact frames keep arriving
+(the false SAFE_STATE of the 1 %-loss/1 %-reordering soak). While a message is not VALID its
+values are still not used (last OK value held) and no new shift starts; silence, CRC / length /
+range errors and a frozen counter do not refresh the clock, so they reach SAFE_STATE 100 ms after
+the last good frame as before. Consequence: a stream of intact frames whose counter never settles
+(a second sender interleaving its own counters, a replay or a flood of copies alongside the
+genuine sender) keeps the message INVALID — ``FaultE2E`` / ``FaultRxTimeout`` (+ ``FaultTiming``
+from the inter-arrival monitor), no new shift — but is not by itself a SAFE_STATE reason.
 """
 
 from __future__ import annotations

@@ -12,8 +12,14 @@ Per frame (``on_frame``):
   last CRC-valid counter (MaxDeltaCounter = 1): 1 → OK, 0 → REPEATED, >1 → WRONGSEQUENCE;
 * every decoded signal is range-checked against the DBC (cantools checks ranges only on encode).
 
-Only OK frames publish values (with their receive time); any other verdict leaves the last
-valid values untouched.
+Only OK frames publish values (with their receive time ``rx_time_s``); any other verdict leaves
+the last valid values untouched. Separately, ``good_time_s`` is the receive time of the last
+*good* frame: one that passed the length, CRC and range checks and whose counter moved (OK or
+WRONGSEQUENCE; not REPEATED, i.e. not a frozen counter). The TCU's 100 ms SAFE_STATE clock runs
+from it (``MessageStatus.invalid_for_s``, DESIGN §4.2 as decided for issue 8): a swapped pair or
+a lost frame makes the state machine INVALID for ≈ 50 ms, but frames that keep arriving intact
+keep that clock from running; silence, CRC / length / range errors and a frozen counter do not
+refresh it.
 
 Per message, the AUTOSAR E2E_SM (window 5; MinOk/MaxErr Init 2/1, Valid 3/1, Invalid 5/0) is fed
 one status per received frame and one NONEWDATA per supervision cycle (``tick``) in which no
@@ -131,6 +137,7 @@ class MessageRxState:
     sm: E2EStateMachine
     values: Mapping[str, float] | None = None
     rx_time_s: float | None = None  # receive time of the last OK frame (its values)
+    good_time_s: float | None = None  # last frame that passed length/CRC/range, counter not repeated
     last_counter: int | None = None  # last counter of a CRC-valid frame
     frames_since_tick: int = 0
     last_frame_time_s: float | None = None  # any frame of this ID, good or bad
@@ -154,6 +161,9 @@ class MessageStatus:
     last_valid_time_s: float | None
     ever_valid: bool
     last_error: FrameVerdict | None
+    #: receive time of the last good frame: length, CRC and range passed, counter not repeated
+    #: (verdict OK or WRONGSEQUENCE); ``None`` if there was none
+    good_time_s: float | None = None
 
     @property
     def valid(self) -> bool:
@@ -162,13 +172,17 @@ class MessageStatus:
     def invalid_for_s(self, t_s: float) -> float:
         """While not VALID: time since the last good frame was received (∞ if none ever was).
 
-        Measured from the last good frame, not from the VALID→INVALID transition, so the TCU's
-        100 ms rule (DESIGN §4.2) reacts 100 ms after the last value it could use."""
+        *Good* = passed the length, CRC and range checks and its counter is not REPEATED (a
+        WRONGSEQUENCE frame after a loss or a swap is good; its values are still not published).
+        Measured from the last good frame, neither from the VALID→INVALID transition nor from
+        the last VALID instant, so the TCU's 100 ms rule (DESIGN §4.2) fires 100 ms after the
+        message stopped delivering intact frames — not while intact frames keep arriving but the
+        E2E_SM is still collecting its MinOkInvalid = 5 clean ones after a swap."""
         if self.valid:
             return 0.0
-        if self.rx_time_s is None:
+        if self.good_time_s is None:
             return float("inf")
-        return t_s - self.rx_time_s
+        return t_s - self.good_time_s
 
 
 @dataclass(frozen=True)
@@ -260,8 +274,10 @@ class RxSupervisor:
         if rx is None:
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
-        verdict, values = self._check(rx, bytes(data), dlc)
+        verdict, values, good = self._check(rx, bytes(data), dlc)
         rx.counts[verdict] = rx.counts.get(verdict, 0) + 1
+        if good:
+            rx.good_time_s = t_s
         if verdict is FrameVerdict.OK:
             rx.values = values
             rx.rx_time_s = t_s
@@ -290,12 +306,14 @@ class RxSupervisor:
 
     def _check(
         self, rx: MessageRxState, data: bytes, dlc: int | None
-    ) -> tuple[FrameVerdict, dict[str, float] | None]:
+    ) -> tuple[FrameVerdict, dict[str, float] | None, bool]:
+        """(verdict, decoded values if OK, *good*: length, CRC and range passed, not REPEATED)."""
         spec = rx.spec
         if len(data) != spec.length or (dlc is not None and dlc != spec.length):
-            return FrameVerdict.LENGTH_ERROR, None
+            return FrameVerdict.LENGTH_ERROR, None, False
         if not self.codec.check_crc(spec, data):
-            return FrameVerdict.CRC_ERROR, None
+            return FrameVerdict.CRC_ERROR, None, False
+        sequence = FrameVerdict.OK
         if spec.protected:
             counter = data[1] & 0x0F
             previous = rx.last_counter
@@ -303,18 +321,21 @@ class RxSupervisor:
             if previous is not None:
                 delta = (counter - previous) % COUNTER_MODULO
                 if delta == 0:
-                    return FrameVerdict.REPEATED, None
+                    return FrameVerdict.REPEATED, None, False
                 if delta > self.config.max_delta_counter:
-                    return FrameVerdict.WRONG_SEQUENCE, None
+                    sequence = FrameVerdict.WRONG_SEQUENCE
         try:
             values = self.codec.decode(spec.frame_id, data)
         except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
-            return FrameVerdict.RANGE_ERROR, None
+            return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
         for s in spec.signals:
             v = values[s.name]
             if not (s.minimum <= v <= s.maximum):
-                return FrameVerdict.RANGE_ERROR, None
-        return FrameVerdict.OK, values
+                # the sequence verdict wins for the E2E_SM (as before); either way not good
+                return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
+        if sequence is FrameVerdict.WRONG_SEQUENCE:
+            return FrameVerdict.WRONG_SEQUENCE, None, True
+        return FrameVerdict.OK, values, True
 
     def _feed(self, rx: MessageRxState, status: E2EProfileStatus, t_s: float) -> None:
         before = rx.sm.state
@@ -365,6 +386,7 @@ class RxSupervisor:
             last_valid_time_s=rx.last_valid_time_s,
             ever_valid=rx.ever_valid,
             last_error=rx.last_error,
+            good_time_s=rx.good_time_s,
         )
 
     def statuses(self) -> dict[str, MessageStatus]:

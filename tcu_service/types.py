@@ -56,9 +56,11 @@ class InputValidity:
     ever_valid : bool
         The message has been VALID at least once since start.
     stale_s : float
-        0 while valid; otherwise the age of the last good information, i.e. time since the
-        earlier of the last OK frame and the last instant the message was VALID (∞ if never).
-        The 100 ms rule of DESIGN §4.2 compares this value.
+        0 while valid; otherwise the time since the last *good* frame of the message — one that
+        passed the length, CRC and range checks and whose counter was not REPEATED
+        (:meth:`tcu_service.supervision.MessageStatus.invalid_for_s`; ∞ if none ever arrived).
+        The 100 ms rule of DESIGN §4.2 compares this value: it runs while the message is silent,
+        corrupted or frozen, not while intact frames arrive and the E2E_SM is still recovering.
     e2e_fault : bool
         Invalid although frames keep arriving (CRC / sequence / length / range errors), as
         opposed to a timeout (no frames).
@@ -115,6 +117,10 @@ class TcuInputs:
     shafts_validity: InputValidity = INVALID
     # supervision counters (for TCU_Status)
     e2e_error_count: int = 0
+    #: ESC_WheelSpeeds per wheel (FL, FR, RL, RR) in m/s, for the per-wheel plausibility check
+    #: (:class:`tcu_service.monitors.WheelShaftPlausibility`); ``None`` = not supplied (then the
+    #: monitors use ``vehicle_speed_m_s`` for all four)
+    wheel_speeds_m_s: tuple[float, float, float, float] | None = None
 
     # derived views, computed once per snapshot (cached_property writes the instance __dict__
     # directly, which a frozen dataclass allows)

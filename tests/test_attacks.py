@@ -282,7 +282,7 @@ def _needs_monitors() -> bool:
 
 CASES = ["bit_flip_1", "bit_flip_2", "dlc_mismatch", "unknown_ids", "drop_1", "drop_2", "drop_3", "silence_esc",
          "frozen_counter", "counter_jump", "reorder", "replay_1s", "replay_1s_suppressed", "spoof_wheels",
-         "spoof_wheels_injected", "own_tx_id", "rate_2x", "flood_max", "flood_random", "error_frames",
+         "spoof_one_wheel", "spoof_wheels_injected", "own_tx_id", "rate_2x", "flood_max", "flood_random", "error_frames",
          "error_then_bus_off", "bus_off", "send_errors_5", "send_errors_10", "clutch_stuck_closed"]
 WIRED = {"replay_1s", "rate_2x", "clutch_stuck_closed"}  # need tcu_service.monitors wired into the TCU
 
@@ -312,6 +312,9 @@ def test_measured_figures(results) -> None:
     assert r["silence_esc"].reaction_time_s <= 0.110
     assert r["drop_3"].extra["invalid_at_cycle"] in (2, 3, 4)  # 3 ± 1 (DESIGN §4.1)
     assert r["spoof_wheels"].frames_used > 0  # valid E2E: only plausibility can stop it
+    # one wheel spoofed: only the per-wheel check sees it (the mean moves by 0.8 m/s < 2 m/s)
+    one = r["spoof_one_wheel"]
+    assert one.frames_used > 0 and one.reaction_time_s <= 0.050 and "wheel vs shaft" in one.safe_reason
     assert r["flood_max"].frames_injected >= 1900 and r["flood_max"].frames_used == 0
     assert r["unknown_ids"].extra["unknown_ignored"] >= 2037
     assert r["bus_off"].extra["resync_s"] <= 0.06

@@ -277,3 +277,39 @@ def test_bundle_stuck_open_check_is_opt_in() -> None:
         assert any(f.actuator for f in flags) is expect
         if expect:
             assert "stuck open" in next(f.reason for f in flags if f.actuator)
+
+
+# ----------------------------------------------------------------------------------- per wheel
+def test_carstate_delivers_all_four_wheels(codec, transmitter) -> None:
+    """``TcuInputs.wheel_speeds_m_s`` carries FL, FR, RL, RR individually; the mean is unchanged."""
+    from tcu_service import carstate
+    from tcu_service.supervision import RxSupervisor
+
+    sup = RxSupervisor(codec, carstate.RX_MESSAGES)
+    speeds = {"WheelSpeedFL": 36.0, "WheelSpeedFR": 18.0, "WheelSpeedRL": 9.0, "WheelSpeedRR": 0.0}
+    for k in range(3):
+        sup.on_message(transmitter.frame("ESC_WheelSpeeds", speeds), k * CYCLE)
+        sup.tick(k * CYCLE + 0.005)
+    inp = carstate.read_inputs(sup, 0.025)
+    assert inp.wheels_validity.valid
+    assert inp.wheel_speeds_m_s == pytest.approx((10.0, 5.0, 2.5, 0.0))
+    assert inp.vehicle_speed_m_s == pytest.approx(17.5 / 4)
+
+
+def test_bundle_catches_one_spoofed_wheel_the_mean_would_miss() -> None:
+    """One wheel 3.3 m/s off (valid E2E): the mean moves by 0.8 m/s (< 2 m/s), the per-wheel check
+    faults on the 3rd cycle (30 ms ≤ 50 ms); without per-wheel speeds the bundle falls back to the mean."""
+    base = valid_inputs()
+    v = base.vehicle_speed_m_s
+    spoofed = (v + 3.3, v, v, v)
+    import dataclasses
+
+    one = dataclasses.replace(base, wheel_speeds_m_s=spoofed, vehicle_speed_m_s=sum(spoofed) / 4)
+    mon = _bundle()
+    assert not mon.cycle(dataclasses.replace(base, wheel_speeds_m_s=(v,) * 4), 0.0).any
+    flags = [mon.cycle(one, (1 + k) * CYCLE) for k in range(3)]
+    assert [f.plausibility for f in flags] == [False, False, True]
+    assert "wheel vs shaft 3.30 m/s" in flags[2].reason
+    mean_only = _bundle()  # no per-wheel speeds supplied: the mean alone does not fault
+    mean = dataclasses.replace(one, wheel_speeds_m_s=None)
+    assert not any(mean_only.cycle(mean, k * CYCLE).plausibility for k in range(5))

@@ -216,3 +216,242 @@ def test_frame_just_after_the_tick_is_not_missing(sup, make_frame) -> None:
         states.append(sup.status("ESC_WheelSpeeds").state)
     assert states[-1] is SmState.VALID
     assert sup._by_name["ESC_WheelSpeeds"].missing_cycles == 3  # only the three real gaps
+
+
+# ---------------------------------------------------------------------------------------------
+# the 100 ms clock runs from the last good frame (issue 8; DESIGN §4.2 as decided by the lead)
+# ---------------------------------------------------------------------------------------------
+def _crc_valid_frame(codec, name, values, counter):
+    """A CRC-valid frame of ``name`` with an explicit counter and possibly out-of-range values."""
+    from e2e.p02 import e2e_p02_protect
+
+    spec = codec.spec(name)
+    msg = codec.db.get_message_by_name(name)
+    data = bytearray(msg.encode({"CHECKSUM": 0, "COUNTER": counter, **values}, strict=False))
+    e2e_p02_protect(data, spec.data_id_list, length=8, increment_counter=False)
+    return spec.frame_id, bytes(data)
+
+
+def test_swapped_pairs_keep_the_stale_clock_low_although_invalid(codec, sup, transmitter) -> None:
+    """A pair swapped every 4th cycle for 2 s: the E2E_SM is INVALID most of the time (every swap
+    costs 3 non-OK statuses, recovery needs 5 clean frames), yet intact frames arrive every
+    cycle, so the SAFE_STATE clock never passes one cycle and a half; the old definition
+    (time since the last VALID instant) would have passed 100 ms."""
+    from tcu_service import carstate
+
+    name = "TSS_Shafts"
+    values = {"InputShaft1Speed": 3000.0, "InputShaft2Speed": 1720.0, "Shaft1Gear": 1, "Shaft2Gear": 0}
+    for k in range(10):
+        sup.on_message(transmitter.frame(name, values), k * CYCLE)
+        sup.tick(k * CYCLE + 0.005)
+    held = None
+    states, worst, last_valid = [], 0.0, 0.0
+    for k in range(10, 210):
+        t = k * CYCLE
+        f = transmitter.frame(name, values)
+        if k % 4 == 0:
+            held = f  # delivered after the next one
+        else:
+            sup.on_message(f, t)
+            if held is not None:
+                sup.on_message(held, t)
+                held = None
+        sup.tick(t + 0.005)
+        st = sup.status(name)
+        states.append(st.state)
+        if st.valid:
+            last_valid = t + 0.005
+        v = carstate.validity(st, t + 0.005, None)
+        worst = max(worst, v.stale_s)
+        assert v.stale_s == pytest.approx(st.invalid_for_s(t + 0.005))
+    assert states.count(SmState.INVALID) > 150
+    assert worst <= 0.015 + 1e-9
+    assert 2.1 - last_valid > 0.1  # what the old "since the last VALID instant" clock would say
+    assert sup.status(name).good_time_s == pytest.approx(2.09)
+
+
+@pytest.mark.parametrize("kind", ["crc", "frozen", "length", "dlc", "range_wrong_sequence", "silence"])
+def test_bad_frames_do_not_refresh_the_stale_clock(codec, sup, make_frame, kind) -> None:
+    """After 10 good cycles of EMS_Engine, 15 cycles of one kind of bad frame (or none): the clock
+    keeps running from the last good frame (0.09 s) and passes 100 ms at 0.19 s."""
+    from tcu_service import carstate
+
+    name = "EMS_Engine"
+    _run_cycles(sup, make_frame, name, 10)
+    last = make_frame(name)  # counter 10, never delivered: used to build the bad frames
+    for k in range(10, 25):
+        t = k * CYCLE
+        if kind == "crc":
+            f = make_frame(name)
+            f.data[4] ^= 0x01
+            assert sup.on_message(f, t) is FrameVerdict.CRC_ERROR
+        elif kind == "frozen":
+            assert sup.on_message(last, t) in (FrameVerdict.REPEATED, FrameVerdict.OK)
+        elif kind == "length":
+            f = make_frame(name)
+            assert sup.on_frame(f.arbitration_id, bytes(f.data[:7]), t, dlc=7) is FrameVerdict.LENGTH_ERROR
+        elif kind == "dlc":
+            f = make_frame(name)
+            assert sup.on_frame(f.arbitration_id, bytes(f.data), t, dlc=7) is FrameVerdict.LENGTH_ERROR
+        elif kind == "range_wrong_sequence":  # CRC-valid, counter jumps by 2, a signal out of range
+            fid, data = _crc_valid_frame(codec, name, {"EngineSpeed": 9000.0, "EngineTorqueActual": 0.0},
+                                         (2 * k) % 16)
+            assert sup.on_frame(fid, data, t, dlc=8) is FrameVerdict.WRONG_SEQUENCE
+        sup.tick(t + 0.005)
+    st = sup.status(name)
+    if kind == "frozen":  # the first copy of the undelivered frame was OK (counter 10)
+        assert st.good_time_s == pytest.approx(0.10)
+        assert st.invalid_for_s(0.2 + 0.005) == pytest.approx(0.105)
+    else:
+        assert st.good_time_s == pytest.approx(0.09)
+        assert st.invalid_for_s(0.195) == pytest.approx(0.105)
+    assert not st.valid
+    v = carstate.validity(st, 0.245, None)
+    assert not v.valid and v.ever_valid and v.stale_s >= 0.1
+
+
+def test_wrong_sequence_frames_in_range_refresh_the_clock_but_publish_nothing(codec, sup, make_frame) -> None:
+    """Counter always +2 (CRC valid, in range): WRONGSEQUENCE → INVALID, never used, but *good*:
+    the 100 ms clock does not run (documented consequence of the decision; FaultE2E stays)."""
+    name = "EMS_Engine"
+    _run_cycles(sup, make_frame, name, 10)
+    before = sup.status(name).values
+    for k in range(10, 30):
+        fid, data = _crc_valid_frame(codec, name, {"EngineSpeed": 1234.0, "EngineTorqueActual": 5.0}, (2 * k) % 16)
+        assert sup.on_frame(fid, data, k * CYCLE, dlc=8) is FrameVerdict.WRONG_SEQUENCE
+        sup.tick(k * CYCLE + 0.005)
+    st = sup.status(name)
+    assert st.state is SmState.INVALID and st.values == before
+    assert st.rx_time_s == pytest.approx(0.09) and st.good_time_s == pytest.approx(0.29)
+    assert st.invalid_for_s(0.295) == pytest.approx(0.005)
+
+
+def test_never_received_is_infinitely_stale(sup) -> None:
+    st = sup.status("HCU_Request")
+    assert st.good_time_s is None and st.invalid_for_s(5.0) == float("inf")
+
+
+# ---------------------------------------------------------------------------------------------
+# boundaries that mutation testing found untested (docs/SAFETY.md §6)
+# ---------------------------------------------------------------------------------------------
+def test_e2e_sm_init_tolerates_exactly_one_error() -> None:
+    """MaxErrInit = 1: OK, ERROR keeps INIT (1 error is allowed, 1 OK < MinOkInit), the next OK
+    makes it VALID; a second ERROR in the window makes it INVALID."""
+    from tcu_service.supervision import E2EProfileStatus as S
+    from tcu_service.supervision import E2ESmConfig, E2EStateMachine
+
+    sm = E2EStateMachine(E2ESmConfig())
+    assert sm.check(S.OK) is SmState.INIT
+    assert sm.check(S.ERROR) is SmState.INIT
+    assert sm.check(S.OK) is SmState.VALID
+    sm = E2EStateMachine(E2ESmConfig())
+    assert [sm.check(s) for s in (S.OK, S.ERROR, S.ERROR)] == [SmState.INIT, SmState.INIT, SmState.INVALID]
+
+
+def test_dlc_field_disagreeing_with_the_data_length_is_rejected(sup, make_frame) -> None:
+    f = make_frame("MCU_Motor")
+    assert len(f.data) == 8
+    for dlc in (0, 7, 15):
+        assert sup.on_frame(f.arbitration_id, bytes(f.data), 0.0, dlc=dlc) is FrameVerdict.LENGTH_ERROR
+    assert sup.status("MCU_Motor").values is None
+    assert sup.on_frame(f.arbitration_id, bytes(f.data), 0.0, dlc=8) is FrameVerdict.OK
+    assert sup.on_frame(f.arbitration_id, bytes(make_frame("MCU_Motor").data), 0.01) is FrameVerdict.OK  # no DLC given
+
+
+@pytest.mark.parametrize("end", ["minimum", "maximum"])
+def test_signals_exactly_at_their_dbc_limits_are_accepted(codec, transmitter, end) -> None:
+    """Every signal of every RX message at exactly its DBC minimum (maximum) passes the range check."""
+    for name in RX:
+        spec = codec.spec(name)
+        sup = RxSupervisor(codec, RX)
+        values = {s.name: getattr(s, end) for s in spec.signals}
+        for k in range(2):
+            f = transmitter.frame(name, values)
+            assert sup.on_message(f, k * CYCLE) is FrameVerdict.OK, (name, end)
+        got = sup.status(name).values
+        for s in spec.signals:
+            assert got[s.name] == pytest.approx(getattr(s, end)), (name, s.name)
+
+
+def test_counters_and_frame_counts_are_exact(codec, sup, make_frame) -> None:
+    """A scripted sequence with known outcomes: every counter and per-verdict count exactly."""
+    name = "TSS_Shafts"
+    _run_cycles(sup, make_frame, name, 5)  # 5 OK, VALID
+    make_frame(name)  # one counter value skipped
+    assert sup.on_message(make_frame(name), 0.05) is FrameVerdict.WRONG_SEQUENCE
+    sup.tick(0.055)
+    bad = make_frame(name)
+    bad.data[3] ^= 0x01
+    assert sup.on_message(bad, 0.06) is FrameVerdict.CRC_ERROR
+    sup.tick(0.065)
+    _run_cycles(sup, make_frame, name, 3, t0=0.07, skip=range(3))  # 3 missing → INVALID (timeout)
+    assert sup.status(name).state is SmState.INVALID
+    _run_cycles(sup, make_frame, name, 2, t0=0.10, skip=range(2))  # still missing: no new transition
+    assert sup.frame_counts(name) == {FrameVerdict.OK: 5, FrameVerdict.WRONG_SEQUENCE: 1, FrameVerdict.CRC_ERROR: 1}
+    c = sup.counters()
+    assert (c.e2e_errors, c.sequence_errors, c.unknown_frames, c.intrusions, c.echoes) == (1, 1, 0, 0, 0)
+    assert (c.timeouts, c.invalid_events) == (1, 1)
+    assert sup.last_intrusion_time_s is None and sup.last_intrusion_id is None
+
+
+def test_echo_memory_holds_exactly_the_last_four_sent_frames(codec, make_frame) -> None:
+    sup = RxSupervisor(codec, RX, own_tx_ids=codec.ids_sent_by("TCU"))
+    sent = [make_frame("TCU_ClutchCmd", Clutch1PositionTarget=float(k)) for k in range(5)]
+    for f in sent:
+        sup.note_sent(f.arbitration_id, f.data)
+    assert sup.on_message(sent[0], 0.0) is FrameVerdict.INTRUSION  # the 5th-last one is forgotten
+    assert [sup.on_message(f, 0.0) for f in sent[1:]] == [FrameVerdict.ECHO] * 4
+    assert sup.last_intrusion_id == sent[0].arbitration_id
+
+
+def test_all_valid_needs_every_message_valid(sup, make_frame) -> None:
+    assert not sup.all_valid()
+    for k in range(2):
+        for name in RX[:-1]:
+            sup.on_message(make_frame(name), k * CYCLE)
+        sup.tick(k * CYCLE + 0.005)
+    assert not sup.all_valid()  # TSS_Shafts never received
+    for k in range(2):
+        sup.on_message(make_frame(RX[-1]), (2 + k) * CYCLE)
+        for name in RX[:-1]:
+            sup.on_message(make_frame(name), (2 + k) * CYCLE)
+        sup.tick((2 + k) * CYCLE + 0.005)
+    assert sup.all_valid()
+    for k in range(4, 8):  # TSS_Shafts silent: INVALID with its last values still held
+        for name in RX[:-1]:
+            sup.on_message(make_frame(name), k * CYCLE)
+        sup.tick(k * CYCLE + 0.005)
+    assert sup.status(RX[-1]).values is not None and not sup.status(RX[-1]).valid
+    assert not sup.all_valid()
+
+
+def test_invalid_events_count_init_to_invalid_but_not_init_to_init(sup, make_frame) -> None:
+    name = "CAS_Clutch"
+    sup.on_message(make_frame(name), 0.0)
+    bad = make_frame(name)
+    bad.data[2] ^= 0x01
+    assert sup.on_message(bad, 0.01) is FrameVerdict.CRC_ERROR
+    assert sup.status(name).state is SmState.INIT
+    assert sup.counters().invalid_events == 0  # INIT → INIT is no transition into INVALID
+    bad2 = make_frame(name)
+    bad2.data[2] ^= 0x01
+    sup.on_message(bad2, 0.02)
+    assert sup.status(name).state is SmState.INVALID
+    assert sup.counters().invalid_events == 1 and sup.counters().timeouts == 0
+
+
+def test_undecodable_wrong_sequence_frame_is_not_good(codec, sup, make_frame, monkeypatch) -> None:
+    """A CRC-valid frame cantools cannot decode never refreshes the 100 ms clock, in sequence or not."""
+    name = "EMS_Engine"
+    _run_cycles(sup, make_frame, name, 3)
+    make_frame(name)  # skipped counter: the next frame is WRONGSEQUENCE
+    jumped = make_frame(name)
+
+    def boom(*a, **k):
+        raise ValueError("undecodable")
+
+    monkeypatch.setattr(codec, "decode", boom)
+    assert sup.on_message(jumped, 0.03) is FrameVerdict.WRONG_SEQUENCE
+    assert sup.on_message(make_frame(name), 0.04) is FrameVerdict.RANGE_ERROR
+    monkeypatch.undo()
+    assert sup.status(name).good_time_s == pytest.approx(0.02)

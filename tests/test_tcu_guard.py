@@ -174,3 +174,52 @@ def test_status_frame_carries_phase_faults_and_saturated_counters(codec):
     assert st["ShiftPhase"] == ShiftPhase.SAFE_STATE and st["FaultBus"] == 1 and st["FaultRxTimeout"] == 1
     assert st["CycleOverruns"] == 65535 and st["E2EErrorCount"] == 3
     assert all(codec.check_crc(codec.spec_by_id(f.arbitration_id), f.data) for f in frames)
+
+
+# --- kiss-point boundaries (docs/SAFETY.md §6: guard.py synchronizer rule and tie-up check)
+STEP = 0.005  # one LSB of the clutch position signals (mm)
+
+
+@pytest.mark.parametrize(("target_mm", "measured_mm", "held"), [
+    (KISS, KISS, False),  # exactly at the kiss point: no torque, the synchronizer may move
+    (KISS + STEP, KISS, True),  # target one LSB beyond it
+    (KISS, KISS + STEP, True),  # measured one LSB beyond it
+    (0.0, 0.0, False),
+])
+def test_synchronizer_move_at_exactly_the_kiss_point(target_mm, measured_mm, held):
+    g = OutputGuard()
+    inp = valid_inputs(clutch2_position_mm=measured_mm)  # shaft 2 in neutral
+    o = g.apply(_out(shaft2_gear_target=2, clutch2_target_mm=target_mm), inp, 0.0)
+    assert o.shaft2_gear_target == (0 if held else 2)
+    assert g.last_report.gear_held is held
+
+
+@pytest.mark.parametrize("low", [1, 2])
+@pytest.mark.parametrize(("pos_low", "reduced"), [(KISS, False), (KISS + STEP, True)])
+def test_tie_up_check_starts_just_beyond_the_kiss_point(low, pos_low, reduced):
+    """Both shafts engaged, one clutch fully clamped: the other exactly at the kiss point transmits
+    no torque (no tie-up); one LSB beyond it, the pair exceeds the allowed capacity."""
+    g = OutputGuard()
+    pos = {low: pos_low, 3 - low: 12.0}
+    out = _out(shaft2_gear_target=2, clutch1_target_mm=pos[1], clutch2_target_mm=pos[2], input_torque_request_nm=20.0)
+    inp = _both_engaged(driver_torque_nm=20.0, engine_torque_nm=10.0, motor_torque_nm=10.0,
+                        clutch1_position_mm=pos[1], clutch2_position_mm=pos[2])
+    g.apply(out, inp, 0.0)
+    assert g.last_report.tieup_prevented is reduced
+
+
+def test_neutral_target_with_the_clutch_open_stays_neutral():
+    """A shaft commanded to neutral (0) with its clutch open is sent as neutral, not clipped up."""
+    g = OutputGuard()
+    inp = valid_inputs(shaft2_gear=2, clutch2_position_mm=0.0)  # 2nd preselected, clutch 2 open
+    o = g.apply(_out(shaft2_gear_target=0, clutch2_target_mm=0.0), inp, 0.0)
+    assert o.shaft2_gear_target == 0 and not g.last_report.gear_held
+
+
+def test_no_tie_up_check_when_shaft_1_is_in_neutral():
+    """Mirror of the shaft-2 case: shaft 1 neutral (measured and commanded), both clutches closed."""
+    g = OutputGuard()
+    inp = valid_inputs(gear=2)  # 2nd on shaft 2, shaft 1 in neutral
+    o = g.apply(_out(current_gear=2, target_gear=2, shaft1_gear_target=0, shaft2_gear_target=2,
+                     clutch1_target_mm=12.0, clutch2_target_mm=12.0), inp, 0.0)
+    assert (o.clutch1_target_mm, o.clutch2_target_mm) == (12.0, 12.0) and not g.last_report.tieup_prevented
