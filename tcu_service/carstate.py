@@ -54,7 +54,9 @@ def validity(status: MessageStatus, t_s: float, last_error_s: float | None) -> I
     e2e = last_error_s is not None and t_s - last_error_s < E2E_ERROR_WINDOW_S
     if not status.ever_valid and stale == math.inf and not e2e:
         return INVALID
-    return InputValidity(valid=False, ever_valid=status.ever_valid, stale_s=max(stale, 0.0), e2e_fault=e2e)
+    not_valid = t_s - status.last_valid_time_s if status.last_valid_time_s is not None else 0.0
+    return InputValidity(valid=False, ever_valid=status.ever_valid, stale_s=max(stale, 0.0), e2e_fault=e2e,
+                         not_valid_s=max(not_valid, 0.0))
 
 
 def read_inputs(

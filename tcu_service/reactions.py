@@ -17,8 +17,8 @@ a message not VALID (≈30 ms)                          ``FaultRxTimeout`` (+ ``
                                                       holds (``inputs_ok`` False)
 a required input invalid ≥ 100 ms (after start-up)    SAFE_STATE (latched); but if *all* inputs
   — measured from its last *good* frame               are invalid and no shift runs (the other
-  (``InputValidity.stale_s``, see below)              side restarts, issue 7): back to the
-                                                      start-up wait, no SAFE_STATE
+  (``InputValidity.stale_s``, see below), or not      side restarts, issue 7): back to the
+  VALID for ≥ 1 s although frames arrive             start-up wait, no SAFE_STATE
 plausibility: |v_wheel − r_w·ω_shaft/i_gear| > 2 m/s  SAFE_STATE after 3 consecutive cycles,
   on a shaft with a gear engaged                      ``FaultPlausibility``
 own TX ID from another sender (INTRUSION)             SAFE_STATE, ``FaultBus``
@@ -42,7 +42,9 @@ range errors and a frozen counter do not refresh the clock, so they reach SAFE_S
 the last good frame as before. Consequence: a stream of intact frames whose counter never settles
 (a second sender interleaving its own counters, a replay or a flood of copies alongside the
 genuine sender) keeps the message INVALID — ``FaultE2E`` / ``FaultRxTimeout`` (+ ``FaultTiming``
-from the inter-arrival monitor), no new shift — but is not by itself a SAFE_STATE reason.
+from the inter-arrival monitor), no new shift — and, if it lasts, reaches SAFE_STATE through the
+backstop: a required input continuously not VALID for ``persistent_invalid_safe_s`` (1 s;
+``InputValidity.not_valid_s``) is SAFE_STATE as well.
 """
 
 from __future__ import annotations
@@ -63,6 +65,11 @@ class ReactionConfig:
     """Thresholds of the ladder (DESIGN §4.2)."""
 
     stale_safe_s: float = 0.100
+    # Backstop: a required input continuously not VALID this long → SAFE_STATE even though intact
+    # frames keep arriving (counter never settles: replay, interleaved second sender). 1 %
+    # loss + 1 % reordering kept a message not VALID for at most ≈ 105 ms (receive-path model,
+    # 6 min), so 1 s leaves a wide margin against false trips.
+    persistent_invalid_safe_s: float = 1.0
     plausibility_speed_m_s: float = 2.0
     plausibility_cycles: int = 3
     send_error_limit: int = 10
@@ -181,14 +188,21 @@ class ReactionLadder:
         # 100 ms rule, only once all inputs have been valid
         if self.started and not inputs_ok:
             stale = inputs.max_stale_s
-            if stale >= c.stale_safe_s:
+            persistent = inputs.max_not_valid_s >= c.persistent_invalid_safe_s
+            if stale >= c.stale_safe_s or persistent:
                 if not shifting and not any(v.valid for v in inputs.validities):
                     self.started = False  # the whole rest bus went away: wait for it again
                     self.rest_bus_losses += 1
                 else:
                     names = ("HCU", "EMS", "MCU", "ESC", "CAS", "TSS")
                     which = [n for n, v in zip(names, inputs.validities) if v.stale_s >= c.stale_safe_s]
-                    self.trip(f"input(s) {','.join(which)} invalid for {stale * 1000:.0f} ms", t_s)
+                    if which:
+                        self.trip(f"input(s) {','.join(which)} invalid for {stale * 1000:.0f} ms", t_s)
+                    else:
+                        which = [n for n, v in zip(names, inputs.validities)
+                                 if v.not_valid_s >= c.persistent_invalid_safe_s]
+                        self.trip(f"input(s) {','.join(which)} not VALID for "
+                                  f"{inputs.max_not_valid_s * 1000:.0f} ms although frames arrive", t_s)
         # debounced plausibility
         if self.started:
             if self._plausible(inputs):

@@ -64,12 +64,17 @@ class InputValidity:
     e2e_fault : bool
         Invalid although frames keep arriving (CRC / sequence / length / range errors), as
         opposed to a timeout (no frames).
+    not_valid_s : float
+        0 while valid; otherwise the time since the E2E_SM was last VALID (0 if it never was).
+        The backstop of the 100 ms rule: intact frames whose counter never settles (a replay, an
+        interleaved second sender) keep ``stale_s`` small, but not this.
     """
 
     valid: bool = False
     ever_valid: bool = False
     stale_s: float = math.inf
     e2e_fault: bool = False
+    not_valid_s: float = 0.0
 
 
 INVALID = InputValidity()
@@ -137,6 +142,11 @@ class TcuInputs:
     def max_stale_s(self) -> float:
         """Largest ``stale_s`` over all required inputs (0 if all valid)."""
         return max(v.stale_s for v in self.validities)
+
+    @functools.cached_property
+    def max_not_valid_s(self) -> float:
+        """Largest ``not_valid_s`` over all required inputs (0 if all valid)."""
+        return max(v.not_valid_s for v in self.validities)
 
     @property
     def input_speed_rad_s(self) -> float:

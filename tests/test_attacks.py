@@ -282,9 +282,9 @@ def _needs_monitors() -> bool:
 
 CASES = ["bit_flip_1", "bit_flip_2", "dlc_mismatch", "unknown_ids", "drop_1", "drop_2", "drop_3", "silence_esc",
          "frozen_counter", "counter_jump", "reorder", "replay_1s", "replay_1s_suppressed", "spoof_wheels",
-         "spoof_one_wheel", "spoof_wheels_injected", "own_tx_id", "rate_2x", "flood_max", "flood_random", "error_frames",
+         "spoof_one_wheel", "spoof_wheels_injected", "own_tx_id", "rate_2x", "rate_2x_persistent", "flood_max", "flood_random", "error_frames",
          "error_then_bus_off", "bus_off", "send_errors_5", "send_errors_10", "clutch_stuck_closed"]
-WIRED = {"replay_1s", "rate_2x", "clutch_stuck_closed"}  # need tcu_service.monitors wired into the TCU
+WIRED = {"replay_1s", "rate_2x", "rate_2x_persistent", "clutch_stuck_closed"}  # need tcu_service.monitors wired into the TCU
 
 
 def test_case_list_is_complete() -> None:
@@ -318,6 +318,9 @@ def test_measured_figures(results) -> None:
     assert r["flood_max"].frames_injected >= 1900 and r["flood_max"].frames_used == 0
     assert r["unknown_ids"].extra["unknown_ignored"] >= 2037
     assert r["bus_off"].extra["resync_s"] <= 0.06
+    # intact copies keep the stale clock fresh: only the 1 s not-VALID backstop latches
+    assert 0.9 <= r["rate_2x_persistent"].reaction_time_s <= 1.1
+    assert "not VALID" in r["rate_2x_persistent"].safe_reason
 
 
 def test_flood_memory_is_bounded() -> None:

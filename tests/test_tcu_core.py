@@ -307,6 +307,18 @@ def test_shift_holds_on_invalid_inputs_then_safe_state_after_100ms(controller_fa
     assert out.safe_state and "CAS" in out.safe_reason
 
 
+def test_persistently_not_valid_input_with_fresh_frames_reaches_safe_state_after_1s(controller_factory):
+    """Intact frames keep ``stale_s`` below one cycle (replay / interleaved sender): the E2E_SM
+    stays INVALID, no shift starts, and after 1 s not VALID the backstop trips SAFE_STATE."""
+    sim = _Sim(controller_factory())
+    sim.step()
+    outs = [sim.step(wheels_validity=InputValidity(False, True, stale_s=0.005, not_valid_s=0.01 * k))
+            for k in range(1, 101)]
+    assert not any(o.safe_state for o in outs[:99])
+    assert all(o.faults.rx_timeout for o in outs)
+    assert outs[-1].safe_state and "ESC" in outs[-1].safe_reason and "not VALID" in outs[-1].safe_reason
+
+
 def test_plausibility_fault_is_debounced_3_cycles(controller_factory):
     c = controller_factory()
     good = valid_inputs()
