@@ -490,7 +490,8 @@ def supervision_model(hours: float, loss: float, reorder: float, *, clock: str =
     tx = E2ETransmitter(codec)
     held: dict = {}
     trips = episodes = 0
-    max_stale = 0.0
+    max_stale = max_not_valid = 0.0
+    backstop_trips = 0
     invalid_now: set = set()
     for k in range(int(hours * 3600 * 100)):
         t = k * 0.01
@@ -515,16 +516,22 @@ def supervision_model(hours: float, loss: float, reorder: float, *, clock: str =
                 continue
             stale = stale_of(st, tick)
             max_stale = max(max_stale, stale)
+            # the 1 s backstop: continuously not VALID although frames arrive (carstate.not_valid_s)
+            not_valid = carstate.validity(st, tick, None).not_valid_s
+            max_not_valid = max(max_not_valid, not_valid)
             if name not in invalid_now:
                 episodes += 1
                 invalid_now.add(name)
-            if stale >= 0.1 - 1e-9:
+            backstop = clock == "good_frame" and not_valid >= 1.0 - 1e-9
+            backstop_trips += backstop
+            if stale >= 0.1 - 1e-9 or backstop:
                 trips += 1
                 sup, invalid_now = RxSupervisor(codec, carstate.RX_MESSAGES), set()
                 break
     return {"mode": "supervision model", "hours": hours, "loss": loss, "reorder": reorder,
             "clock": clock, "would_be_safe_states": trips,
-            "invalid_episodes": episodes, "max_stale_ms": round(max_stale * 1000, 1)}
+            "invalid_episodes": episodes, "max_stale_ms": round(max_stale * 1000, 1),
+            "max_not_valid_ms": round(max_not_valid * 1000, 1), "backstop_trips": backstop_trips}
 
 
 def build_parser() -> argparse.ArgumentParser:

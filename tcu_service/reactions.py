@@ -67,8 +67,8 @@ class ReactionConfig:
     stale_safe_s: float = 0.100
     # Backstop: a required input continuously not VALID this long → SAFE_STATE even though intact
     # frames keep arriving (counter never settles: replay, interleaved second sender). 1 %
-    # loss + 1 % reordering kept a message not VALID for at most ≈ 105 ms (receive-path model,
-    # 6 min), so 1 s leaves a wide margin against false trips.
+    # loss + 1 % reordering kept a message not VALID for at most 245 ms (receive-path model,
+    # 1 h, 20 792 INVALID episodes: `tcu_bench.soak.supervision_model`), so 1 s leaves a 4× margin.
     persistent_invalid_safe_s: float = 1.0
     plausibility_speed_m_s: float = 2.0
     plausibility_cycles: int = 3

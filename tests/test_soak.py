@@ -58,3 +58,17 @@ def test_soak_60s_lockstep_every_loss_accounted_for() -> None:
     assert res["lost_between"] == res["produced_after_last_tcu_tick"]
     v = res["verdicts"]
     assert set(v) <= {"OK", "WRONG_SEQUENCE", "UNKNOWN_ID"}  # PLANT_Truth is not an RX message
+
+
+def test_receive_model_1_percent_loss_and_reorder_trips_neither_rule() -> None:
+    """Receive side alone, 2 simulated minutes of 1 % loss + 1 % reordering: INVALID episodes
+    happen (the E2E_SM recovering), yet neither the 100 ms clock nor the 1 s not-VALID backstop
+    trips, and the old clock (last VALID instant) would have."""
+    from tcu_bench.soak import supervision_model
+
+    new = supervision_model(2 / 60, 0.01, 0.01, clock="good_frame")
+    assert new["invalid_episodes"] > 100
+    assert new["would_be_safe_states"] == 0 and new["backstop_trips"] == 0
+    assert new["max_stale_ms"] < 50 and new["max_not_valid_ms"] < 500
+    old = supervision_model(2 / 60, 0.01, 0.01, clock="last_valid")
+    assert old["would_be_safe_states"] > 0
