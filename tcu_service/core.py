@@ -317,7 +317,10 @@ class TcuController:
             guess = self._torque_est if self._obs_pair is not None else tau
             obs.reset(w_o, w_w, guess)
             self._obs_pair = pair
-        self._torque_est = obs.update(w_o, w_w, tau, road_load, locked_gear=locked)
+        # the wheel-side correction that the inertia phase freezes is learnt in steady locked
+        # driving only, not from the torque phase (τ there comes from the clutch map)
+        adapt = seq.phase not in (ShiftPhase.TORQUE_PHASE, ShiftPhase.INERTIA_PHASE)
+        self._torque_est = obs.update(w_o, w_w, tau, road_load, locked_gear=locked, adapt=adapt)
         return self._torque_est
 
     # ------------------------------------------------------------------ outputs

@@ -185,7 +185,8 @@ def test_feedforward_inverts_the_model(params):
 
 # ---------------------------------------------------------------- observer
 
-def _simulate_shaft(obs, j_o, tau_true, tau_given, road_true, road_given, n_steps, locked_gear=None, x0=None):
+def _simulate_shaft(obs, j_o, tau_true, tau_given, road_true, road_given, n_steps, locked_gear=None, x0=None,
+                    adapt=True, quantum=0.0):
     """Output shaft + drive shaft + vehicle at 1 ms, observer at 10 ms; returns (true T_o, estimate)."""
     k, c, j_v = NOMINAL.shaft_stiffness_nm_rad, NOMINAL.shaft_damping_nm_s_rad, NOMINAL.vehicle_inertia_kg_m2
     A = np.array([[-c / j_o, c / j_o, -k / j_o], [c / j_v, -c / j_v, k / j_v], [1.0, -1.0, 0.0]])
@@ -196,7 +197,9 @@ def _simulate_shaft(obs, j_o, tau_true, tau_given, road_true, road_given, n_step
     for i in range(n_steps):
         for _ in range(10):
             x = M[:3, :3] @ x + M[:3, 3:] @ np.array([tau_true(i), road_true])
-        est = obs.update(x[0], x[1], tau_given(i), road_given, locked_gear=locked_gear)
+        w_o, w_w = (x[0], x[1]) if quantum <= 0 else (np.round(x[0] / quantum) * quantum,
+                                                      np.round(x[1] / quantum) * quantum)
+        est = obs.update(w_o, w_w, tau_given(i), road_given, locked_gear=locked_gear, adapt=adapt)
         out.append((k * x[2] + c * (x[0] - x[1]), est))
     return np.array(out), x
 
@@ -233,6 +236,36 @@ def test_observer_locked_mode_estimates_road_load_then_keeps_it():
     j_t = NOMINAL.transmission_inertia_kg_m2(1, 2)
     res2, _ = _simulate_shaft(obs, j_t, lambda i: i2 * 90.0, lambda i: i2 * 90.0, 250.0, 100.0, 150, x0=x)
     assert res2[-1, 1] == pytest.approx(res2[-1, 0], rel=5e-3)
+
+
+def test_observer_freezes_settled_mean_of_road_load_correction():
+    """The slipping phase freezes the running mean of the locked-mode correction, not the last
+    (noisy, or torque-phase-contaminated) sample (docs/RESULTS.md §6)."""
+    i2 = NOMINAL.overall_ratio(2)
+    j_eff = NOMINAL.transmission_inertia_kg_m2(1, 2) + i2**2 * NOMINAL.input_inertia_kg_m2
+    j_t = NOMINAL.transmission_inertia_kg_m2(1, 2)
+    # 1) wheel speed quantised as on CAN (0.03125 km/h): single samples of d are noisy
+    obs = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs.reset(30.0, 30.0, 0.0)
+    q = 0.03125 / 3.6 / NOMINAL.wheel_radius_m
+    _, x = _simulate_shaft(obs, j_eff, lambda i: i2 * 80.0, lambda i: i2 * 80.0, 250.0, 100.0, 120,
+                           locked_gear=2, quantum=q)
+    last, mean = obs.disturbance_nm, obs.wheel_correction_nm
+    obs.update(x[0], x[1], i2 * 80.0, 100.0, locked_gear=None)
+    assert obs.frozen_other == pytest.approx(mean)
+    assert abs(mean + 150.0) < 10.0  # the true correction (road load 250 vs 100 believed)
+    # 2) torque-phase samples (adapt=False) with a wrong τ move d but not the frozen value
+    obs = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs.reset(30.0, 30.0, 0.0)
+    _, x = _simulate_shaft(obs, j_eff, lambda i: i2 * 80.0, lambda i: i2 * 80.0, 250.0, 100.0, 150, locked_gear=2)
+    settled = obs.wheel_correction_nm
+    assert settled == pytest.approx(-150.0, rel=0.02)
+    _, x = _simulate_shaft(obs, j_eff, lambda i: i2 * 80.0, lambda i: i2 * 110.0, 250.0, 100.0, 10,
+                           locked_gear=2, x0=x, adapt=False)
+    assert abs(obs.disturbance_nm - settled) > 30.0
+    res, _ = _simulate_shaft(obs, j_t, lambda i: i2 * 90.0, lambda i: i2 * 90.0, 250.0, 100.0, 100, x0=x)
+    assert obs.frozen_other == pytest.approx(settled)
+    assert res[-1, 1] == pytest.approx(res[-1, 0], rel=5e-3)
 
 
 # ---------------------------------------------------------------- clutch map

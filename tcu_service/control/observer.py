@@ -17,6 +17,13 @@ correction while the clutch is locked and ``τ`` is well known — ``locked_gear
 inertia is ``J_t + i_k² J_in``, ``τ = i_k T_in``, and ``d`` is a wheel-side disturbance, which is
 kept, frozen, for the next slipping phase.)
 
+The value frozen for the slipping phase is not the last locked sample of ``d`` but its running
+mean over the settled locked driving before the shift (exponential, ``correction_tau_s``; the first
+``correction_settle_samples`` after a reset or mode switch and the samples with ``adapt=False``,
+e.g. the torque phase, are left out). One sample of ``d`` carries the wheel-speed quantisation
+noise (σ ≈ 35 N·m at 10 ms): frozen as it was, it offset ``T̂_o`` by up to ≈ 55 N·m for the whole
+inertia phase (upshift_2_3: +55 N·m frozen, true correction 0).
+
 Discrete (ZOH at ``Ts``) current-estimator form; poles placed at continuous −60, −70, −80, −90 rad/s
 (``z = e^{pTs}``): **observer bandwidth 60 rad/s** (slowest error mode), above the 10 rad/s torque
 loop and ≈ the 75 rad/s shaft mode, below Nyquist (314 rad/s). Noise: with the CAN resolutions
@@ -89,7 +96,8 @@ class OutputTorqueObserver:
     """
 
     def __init__(self, cal: Calibration, ts_s: float, from_gear: int = 1, to_gear: int = 2,
-                 poles_rad_s: tuple[float, ...] = OBSERVER_POLES_RAD_S) -> None:
+                 poles_rad_s: tuple[float, ...] = OBSERVER_POLES_RAD_S,
+                 correction_tau_s: float = 0.3, correction_settle_samples: int = 10) -> None:
         if not ts_s > 0:
             raise ValueError(f"ts_s must be > 0, got {ts_s}")
         self.cal = cal
@@ -100,6 +108,11 @@ class OutputTorqueObserver:
         self.z = np.zeros(4)
         self.frozen_other = 0.0  # wheel-side (road-load) correction while slipping, frozen (N·m)
         self._mode_key: int | None = None
+        self.correction_tau_s = float(correction_tau_s)
+        self.correction_settle_samples = int(correction_settle_samples)
+        self._corr_mean = 0.0  # running mean of the locked-mode d (wheel-side correction), N·m
+        self._corr_n = 0  # samples in that mean
+        self._since_switch = 0  # locked samples since the last reset / mode switch
 
     def warm_up(self, *locked_gears: int | None) -> None:
         """Precompute the observer matrices of the given modes (``None`` = slipping) outside the
@@ -130,6 +143,14 @@ class OutputTorqueObserver:
         m = self._mode(self._mode_key)
         theta = (output_torque_nm - m.c * (omega_o_rad_s - omega_w_rad_s)) / m.k
         self.z = np.array([omega_o_rad_s, omega_w_rad_s, theta, disturbance_nm])
+        self._corr_mean, self._corr_n, self._since_switch = float(disturbance_nm), 0, 0
+
+    @property
+    def wheel_correction_nm(self) -> float:
+        """Running mean of the locked-mode wheel-side disturbance (what a slipping phase freezes)."""
+        if self._corr_n:
+            return self._corr_mean
+        return float(self.z[3]) if self._mode_key is not None else self.frozen_other
 
     def _switch(self, locked_gear: int | None) -> None:
         if locked_gear == self._mode_key:
@@ -137,14 +158,17 @@ class OutputTorqueObserver:
         was_locked = self._mode_key is not None
         if locked_gear is not None and not was_locked:  # slipping -> locked: estimate wheel side
             self.z[3] = self.frozen_other
+            self._corr_mean, self._corr_n = self.frozen_other, 0
             self.frozen_other = 0.0  # input torque is taken as known while locked
         elif locked_gear is None and was_locked:  # locked -> slipping: freeze the road-load correction
-            self.frozen_other = float(self.z[3])
+            # its settled mean, not one noisy sample (see module docstring)
+            self.frozen_other = self._corr_mean if self._corr_n else float(self.z[3])
             self.z[3] = 0.0
         self._mode_key = locked_gear
+        self._since_switch = 0
 
     def update(self, omega_o_rad_s: float, omega_w_rad_s: float, torque_into_output_nm: float,
-               road_load_nm: float = 0.0, locked_gear: int | None = None) -> float:
+               road_load_nm: float = 0.0, locked_gear: int | None = None, adapt: bool = True) -> float:
         """One observer step; returns the output-shaft torque estimate (N·m).
 
         Parameters
@@ -161,6 +185,9 @@ class OutputTorqueObserver:
         locked_gear : int or None
             ``None`` while the on-coming clutch slips (estimate the shaft-side disturbance), the
             engaged gear while locked (estimate the wheel-side disturbance).
+        adapt : bool
+            While locked, let this sample into the running mean of the wheel-side correction
+            (``False`` during a shift's torque phase, where ``τ`` comes from the clutch map).
 
         Returns
         -------
@@ -173,6 +200,12 @@ class OutputTorqueObserver:
         zp = m.Ad @ self.z + m.Bd @ u
         innov = np.array([omega_o_rad_s - zp[0], omega_w_rad_s - zp[1]])
         self.z = zp + m.L @ innov
+        if locked_gear is not None:
+            self._since_switch += 1
+            if adapt and self._since_switch > self.correction_settle_samples:
+                self._corr_n += 1
+                alpha = max(1.0 / self._corr_n, self.ts_s / self.correction_tau_s) if self.correction_tau_s > 0 else 1.0
+                self._corr_mean += alpha * (float(self.z[3]) - self._corr_mean)
         return self.output_torque_nm
 
     @property
