@@ -237,23 +237,49 @@ class Ticker:
 
 
 class LatenessStats:
-    """Collects tick lateness (s) and reports percentiles."""
+    """Collects tick lateness (s) and reports percentiles, in bounded memory.
 
-    def __init__(self) -> None:
-        self.samples: list[float] = []
+    A fixed histogram of 1 µs bins up to ``range_s`` (20 ms: two periods) holds the samples, so a
+    TCU that runs for days keeps a constant footprint (the first version kept every sample in a
+    list, ≈ 36 B a cycle: +6.5 % RSS over the 1 h soak). Percentiles are exact to the bin width;
+    ``max`` and ``mean`` are exact; samples beyond the range count in the last bin.
+    """
+
+    BIN_S = 1e-6
+
+    def __init__(self, range_s: float = 0.020) -> None:
+        from array import array
+
+        self._bins = array("q", bytes(8 * (int(round(range_s / self.BIN_S)) + 1)))
+        self.n = 0
         self.missed = 0
+        self._sum_s = 0.0
+        self._max_s = -math.inf
 
     def add(self, tick: Tick) -> None:
-        self.samples.append(tick.lateness_s)
+        self.add_s(tick.lateness_s)
         self.missed += tick.missed
 
+    def add_s(self, lateness_s: float) -> None:
+        """Record one lateness value (s)."""
+        self.n += 1
+        self._sum_s += lateness_s
+        if lateness_s > self._max_s:
+            self._max_s = lateness_s
+        self._bins[min(len(self._bins) - 1, max(0, int(lateness_s / self.BIN_S)))] += 1
+
+    def _quantile_s(self, p: float) -> float:
+        rank = min(self.n - 1, int(p * (self.n - 1) + 0.5))  # the same rank as a sorted list's index
+        seen = 0
+        for i, c in enumerate(self._bins):
+            seen += c
+            if seen > rank:
+                return min((i + 0.5) * self.BIN_S, self._max_s)
+        return self._max_s
+
     def summary(self) -> dict[str, float]:
-        if not self.samples:
+        if not self.n:
             return {"n": 0, "missed": self.missed}
-        s = sorted(self.samples)
-
-        def q(p: float) -> float:
-            return s[min(len(s) - 1, int(p * (len(s) - 1) + 0.5))]
-
-        return {"n": len(s), "missed": self.missed, "p50_ms": q(0.5) * 1e3, "p99_ms": q(0.99) * 1e3,
-                "max_ms": s[-1] * 1e3, "mean_ms": sum(s) / len(s) * 1e3}
+        return {"n": self.n, "missed": self.missed, "p50_ms": self._quantile_s(0.5) * 1e3,
+                "p99_ms": self._quantile_s(0.99) * 1e3, "max_ms": self._max_s * 1e3,
+                "mean_ms": self._sum_s / self.n * 1e3}

@@ -347,3 +347,29 @@ def test_cli_timing_and_gc_options_parse():
     assert (a.rt_priority, a.gc, a.timing_log) == (50, "off", "t.csv")
     a = build_parser().parse_args(["run"])
     assert (a.rt_priority, a.gc, a.timing_log) == (None, "freeze", None)
+
+
+def test_lateness_stats_are_exact_to_a_microsecond_in_bounded_memory() -> None:
+    """Percentiles from the fixed histogram match the sorted-list definition to the 1 µs bin;
+    the footprint does not grow with the number of cycles (the 1 h soak leak)."""
+    import random
+    import sys
+
+    from tcu_service.ticker import LatenessStats
+
+    rng = random.Random(1)
+    values = [rng.expovariate(1 / 0.0002) for _ in range(20_000)] + [0.035]  # one beyond the range
+    st = LatenessStats()
+    size0 = sys.getsizeof(st._bins)
+    for v in values:
+        st.add_s(v)
+    s = sorted(values)
+
+    def q(p: float) -> float:
+        return s[min(len(s) - 1, int(p * (len(s) - 1) + 0.5))]
+
+    out = st.summary()
+    assert out["n"] == len(values) and out["max_ms"] == 35.0
+    assert abs(out["p50_ms"] - q(0.5) * 1e3) <= 1e-3 and abs(out["p99_ms"] - q(0.99) * 1e3) <= 1e-3
+    assert abs(out["mean_ms"] - sum(values) / len(values) * 1e3) < 1e-9
+    assert sys.getsizeof(st._bins) == size0
