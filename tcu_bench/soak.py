@@ -477,9 +477,9 @@ def supervision_model(hours: float, loss: float, reorder: float, *, clock: str =
     sys.path.insert(0, str(ROOT / "tests"))
     from conftest import NOMINAL_VALUES
 
-    def stale_of(st, t):
+    def stale_of(st, t, validity):
         if clock == "good_frame":
-            return carstate.validity(st, t, None).stale_s
+            return validity.stale_s
         times = [x for x in (st.rx_time_s, None if clock == "last_ok_frame" else st.last_valid_time_s)
                  if x is not None]
         return t - min(times) if times else float("inf")
@@ -514,10 +514,11 @@ def supervision_model(hours: float, loss: float, reorder: float, *, clock: str =
             if st.valid or not st.ever_valid:
                 invalid_now.discard(name)
                 continue
-            stale = stale_of(st, tick)
+            v = carstate.validity(st, tick, None)
+            stale = stale_of(st, tick, v)
             max_stale = max(max_stale, stale)
             # the 1 s backstop: continuously not VALID although frames arrive (carstate.not_valid_s)
-            not_valid = carstate.validity(st, tick, None).not_valid_s
+            not_valid = v.not_valid_s
             max_not_valid = max(max_not_valid, not_valid)
             if name not in invalid_now:
                 episodes += 1

@@ -247,10 +247,10 @@ class TcuController:
         cap = self.config.active_damping_max_nm
         return w * min(cap, max(-cap, -k * twist_rate))
 
-    def _position(self, torque_nm: float, slip_rad_s: float | None = None) -> float:
-        """Actuator position for a clutch torque; with ``slip_rad_s`` (measured) the calibrated rise
-        of the friction coefficient with slip is compensated."""
-        return self.clutch_map.slipping_position_mm(torque_nm, slip_rad_s)
+    def _position(self, torque_nm: float) -> float:
+        """Actuator position for a clutch torque (plain map; the inertia phase divides the torque
+        by the calibrated μ(slip) factor itself, faded in after the handover)."""
+        return self.clutch_map.position_mm(torque_nm)
 
     @staticmethod
     def _clutch_slip(inputs: TcuInputs, clutch: int) -> float:

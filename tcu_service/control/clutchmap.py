@@ -46,7 +46,7 @@ class ClutchMap:
 
     def slip_factor(self, slip_rad_s: float | None) -> float:
         """Friction rise with slip ``1 + g tanh(|ω_s|/ω_ref)`` (1 for ``None`` or ``g = 0``)."""
-        g = getattr(self.cal, "mu_slip_gain", 0.0)
+        g = self.cal.mu_slip_gain
         if slip_rad_s is None or g == 0.0:
             return 1.0
         return 1.0 + g * math.tanh(abs(slip_rad_s) / self.cal.mu_slip_ref_rad_s)
@@ -54,10 +54,6 @@ class ClutchMap:
     def slipping_torque_nm(self, position_mm: float, slip_rad_s: float | None) -> float:
         """Torque transmitted at ``position_mm`` while slipping at ``slip_rad_s`` (N·m)."""
         return self.torque_nm(position_mm) * self.slip_factor(slip_rad_s)
-
-    def slipping_position_mm(self, torque_nm: float, slip_rad_s: float | None) -> float:
-        """Position giving ``torque_nm`` while slipping at ``slip_rad_s`` (inverse of the above)."""
-        return self.position_mm(torque_nm / self.slip_factor(slip_rad_s))
 
     def torque_nm(self, position_mm: float) -> float:
         """Slipping torque capacity (N·m) at actuator position ``position_mm`` (clamped to the stroke)."""
