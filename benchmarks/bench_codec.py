@@ -9,8 +9,8 @@ import argparse
 import statistics
 import time
 
-from tcu_service.codec import CanCodec, E2ETransmitter
-from tcu_service.supervision import RxSupervisor
+from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.supervision import RxSupervisor
 
 VALUES = {
     "HCU_Request": {"TargetGear": 2, "DriverTorqueDemand": 100.0, "InertiaPhaseTimeTarget": 400},

@@ -37,7 +37,7 @@ import can
 
 from plant_emulator.emulator import Emulator
 from plant_emulator.scenario import load_scenario
-from tcu_service.codec import CanCodec
+from hevcan.codec import CanCodec
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Ticker
 

@@ -1,4 +1,4 @@
-"""The CAN communication matrix (``hev_dct.dbc``), shipped as package data of ``tcu_service``."""
+"""The CAN communication matrix (``hev_dct.dbc``), shipped as package data ``hevcan.dbc`` (the file lives in the top-level ``dbc/`` folder)."""
 
 from importlib.resources import files
 from pathlib import Path

@@ -60,7 +60,7 @@ from typing import Any
 import can
 from e2e.p02 import e2e_p02_protect
 
-from tcu_service.codec import COUNTER_MODULO, MessageSpec
+from hevcan.codec import COUNTER_MODULO, MessageSpec
 
 from .faults import (
     _REQUIRED,

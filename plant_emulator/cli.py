@@ -16,7 +16,7 @@ import signal
 import sys
 from typing import Sequence
 
-from tcu_service.busfactory import BusOpenError, open_bus, resolve_bus_config
+from hevcan.busfactory import BusOpenError, open_bus, resolve_bus_config
 
 from .faults import describe_kinds
 from .scenario import ScenarioError, list_scenarios, load_scenario, valid_keys

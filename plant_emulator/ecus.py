@@ -1,7 +1,7 @@
 """Virtual ECUs of the rest-bus simulation: HCU, EMS, MCU, ESC, CAS, TSS (DESIGN §4, §4.2).
 
 Pure and clock-free (time is an argument). They turn the scenario and the TCU's commands (as
-validated by :class:`tcu_service.supervision.RxSupervisor`) into plant inputs, with their own
+validated by :class:`hevcan.supervision.RxSupervisor`) into plant inputs, with their own
 guards: a command is applied only while its message is E2E VALID; when valid commands stop,
 the last valid command is held, and after :data:`COMMAND_TIMEOUT_S` the ECU falls back:
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
-from tcu_service.supervision import MessageStatus
+from hevcan.supervision import MessageStatus
 
 from . import plantcan
 from .scenario import Scenario

@@ -22,8 +22,8 @@ from typing import Any, Callable
 
 import can
 
-from tcu_service.codec import CanCodec, E2ETransmitter
-from tcu_service.supervision import FrameVerdict, RxSupervisor
+from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.supervision import FrameVerdict, RxSupervisor
 
 from . import plantcan
 from .driveline import InitialState, Plant, PlantInputs, PlantTruth

@@ -39,7 +39,7 @@ from typing import Any, Callable, ClassVar, Iterable, Mapping
 
 import can
 
-from tcu_service.codec import CanCodec, MessageSpec
+from hevcan.codec import CanCodec, MessageSpec
 
 from .plantcan import TX_MESSAGES, TX_MESSAGES_BY_NODE
 from .sensors import SENSOR_NAMES

@@ -1,12 +1,12 @@
 """The plant side's only module that names DBC signals (DESIGN §1.2, docs/ARCHITECTURE.md).
 
 TX: one ``create_<message>()`` per message the emulated ECUs send. Each returns the physical
-signal values of one frame (a ``dict`` for :meth:`tcu_service.codec.CanCodec.encode`), saturated
+signal values of one frame (a ``dict`` for :meth:`hevcan.codec.CanCodec.encode`), saturated
 to the DBC ``[min|max]`` range so that encoding never fails on a physically extreme value (a
 sensor saturates, it does not crash the ECU). E2E header signals are added by the codec.
 
 RX: ``parse_<message>()`` turns the decoded values of a TCU frame (as published by
-:class:`tcu_service.supervision.RxSupervisor`) into a small frozen dataclass in SI units.
+:class:`hevcan.supervision.RxSupervisor`) into a small frozen dataclass in SI units.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-from tcu_service.codec import CanCodec
+from hevcan.codec import CanCodec
 
 from .driveline import PlantTruth
 from .sensors import SensorReadings

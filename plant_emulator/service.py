@@ -24,8 +24,8 @@ from typing import Any
 
 import can
 
-from tcu_service.codec import CanCodec
-from tcu_service.supervision import FrameVerdict
+from hevcan.codec import CanCodec
+from hevcan.supervision import FrameVerdict
 
 from .emulator import Emulator, EmulatorCounters, transmitting_gear
 from .scenario import Scenario

@@ -37,7 +37,7 @@ import can
 from plant_emulator import plantcan
 from plant_emulator.attacks import ATTACK_CHANNEL, TcuSideFault, attack_kinds, tcu_side_kinds
 from plant_emulator.faults import Fault
-from tcu_service.supervision import FrameVerdict, SmState
+from hevcan.supervision import FrameVerdict, SmState
 from tcu_service.types import ShiftPhase
 
 PLANT_DT_S = 0.001
@@ -493,7 +493,7 @@ def _no_flags_check(res: AttackResult, tr: RunTrace) -> str | None:
 
 
 def default_cases() -> list[AttackCase]:
-    from tcu_service.codec import CanCodec
+    from hevcan.codec import CanCodec
     from tcu_service.node import TcuNode  # noqa: F401 - import cost outside the case timing
 
     codec = CanCodec()

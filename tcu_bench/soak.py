@@ -97,7 +97,7 @@ def write_scenario(path: Path, duration: float, loss: float, reorder: float) -> 
 
 def expected_frames(duration_s: float) -> dict[str, int]:
     """Frames per plant message the emulator produces in ``duration_s`` (DBC cycle and phase)."""
-    from tcu_service.codec import CanCodec
+    from hevcan.codec import CanCodec
 
     codec = CanCodec()
     n_ms = int(round(duration_s * 1000))
@@ -275,7 +275,7 @@ def _bus_log_figures(s: dict, t_end: float) -> dict:
     if not path or not Path(path).exists():
         return {}
     from tcu_bench.twoproc import PLANT_IDS, TCU_IDS, read_bus_log
-    from tcu_service.codec import CanCodec
+    from hevcan.codec import CanCodec
 
     codec = CanCodec()
     frames = read_bus_log(path)
@@ -313,7 +313,7 @@ def analyse(s: dict, a: argparse.Namespace, rss: dict, wall_s: float, rc: int | 
     rx_timeout_eps = sum(1 for prev, e in zip(timeline, timeline[1:]) if e["fault_rx_timeout"] and not prev["fault_rx_timeout"]
                          and 1.0 < e["t_s"] < t_end)
     counts = s.get("logger_counts") or {}
-    from tcu_service.codec import CanCodec
+    from hevcan.codec import CanCodec
 
     codec = CanCodec()
     on_bus_plant = sum(counts.get(f"0x{codec.spec(n).frame_id:03X}", 0) for n in PLANT_MESSAGES)
@@ -469,8 +469,8 @@ def supervision_model(hours: float, loss: float, reorder: float, *, clock: str =
     import random
 
     from tcu_service import carstate
-    from tcu_service.codec import CanCodec, E2ETransmitter
-    from tcu_service.supervision import RxSupervisor
+    from hevcan.codec import CanCodec, E2ETransmitter
+    from hevcan.supervision import RxSupervisor
 
     if clock not in CLOCKS:
         raise ValueError(f"clock must be one of {CLOCKS}")

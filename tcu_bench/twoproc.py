@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-DEFAULT_GROUP = "ff11::4843:5531"  # == tcu_service.busfactory.DEFAULT_MULTICAST_GROUP
+DEFAULT_GROUP = "ff11::4843:5531"  # == hevcan.busfactory.DEFAULT_MULTICAST_GROUP
 TCU_READY_MARK = "tcu-service: running on"
 LOGGER_READY_MARK = "Connected to"
 TCU_PERIOD_S = 0.010
@@ -425,7 +425,7 @@ def status_timeline(frames: Sequence[tuple[float, int, bytes]], t_ref: float = 0
     """Decoded TCU_Status changes: time (relative to ``t_ref``), ShiftPhase, FaultRxTimeout."""
     import cantools
 
-    from tcu_service.dbc import dbc_path
+    from hevcan.dbc import dbc_path
 
     db = cantools.database.load_file(str(dbc_path()), strict=False)
     msg = db.get_message_by_frame_id(0x130)
@@ -508,7 +508,7 @@ class FirstFrameWatch:
     emulator's t = 0 (it needs ~1 s after launch to import and open its bus)."""
 
     def __init__(self, interface: str, channel: str | None) -> None:
-        from tcu_service.busfactory import open_bus
+        from hevcan.busfactory import open_bus
 
         self.bus = open_bus(interface, channel)
 

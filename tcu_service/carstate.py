@@ -2,7 +2,7 @@
 
 Converts CAN units to SI (rpm → rad/s, km/h → m/s and wheel rad/s, ms → s; the four wheel
 speeds individually and their mean) and attaches the per-message validity computed from the
-:class:`tcu_service.supervision.RxSupervisor` snapshot. Values of an invalid message are the last
+:class:`hevcan.supervision.RxSupervisor` snapshot. Values of an invalid message are the last
 OK ones (the supervisor only publishes OK frames).
 """
 
@@ -12,7 +12,7 @@ import math
 from typing import Mapping
 
 from tcu_service.calibration import NOMINAL, Calibration
-from tcu_service.supervision import MessageStatus, RxSupervisor
+from hevcan.supervision import MessageStatus, RxSupervisor
 from tcu_service.types import INVALID, VALID, InputValidity, TcuInputs
 
 HCU_REQUEST = "HCU_Request"

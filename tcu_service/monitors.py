@@ -1,6 +1,6 @@
 """Detection beyond E2E (issue 8): inter-arrival, plausibility and actuator monitors.
 
-Pure and clock-free like :mod:`tcu_service.supervision`: every entry point takes the time (or
+Pure and clock-free like :mod:`hevcan.supervision`: every entry point takes the time (or
 the cycle's values) as arguments; nothing here imports python-can, asyncio or a clock. Each
 monitor keeps a tiny state, a :class:`Debounce`, and returns a :class:`MonitorResult` (fault flag
 + the raw per-cycle check) that the reaction ladder maps to a ``TCU_Status`` bit

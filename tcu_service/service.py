@@ -1,6 +1,6 @@
 """Asyncio shell of the TCU (``tcu-service run``): bus + clock around the pure :class:`TcuNode`.
 
-* The bus comes from :func:`tcu_service.busfactory.open_bus`; a failure to open is one clear line
+* The bus comes from :func:`hevcan.busfactory.open_bus`; a failure to open is one clear line
   and exit code 2, never a hang.
 * Reception: one ``can.Notifier`` per bus, with ``loop=`` (``udp_multicast``/``socketcan`` use
   ``loop.add_reader``; ``virtual`` has no fileno, so python-can uses a thread). Frames reach
@@ -37,7 +37,7 @@ from typing import Callable, TextIO
 import can
 
 from tcu_service import carstate
-from tcu_service.busfactory import BusOpenError, open_bus
+from hevcan.busfactory import BusOpenError, open_bus
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
 

@@ -1,11 +1,11 @@
 """The TCU's only module that names TX signals (DESIGN §1.2): ``create_<message>()`` → ``can.Message``.
 
 Each function encodes one frame with E2E protection through an
-:class:`tcu_service.codec.E2ETransmitter` (the alive counter advances per frame).
+:class:`hevcan.codec.E2ETransmitter` (the alive counter advances per frame).
 
 * Commands (motor torque, clutch targets, gears) are **never** clamped here: the output guard
   (:mod:`tcu_service.guard`) guarantees their range, and a value outside the DBC range raises
-  :class:`tcu_service.codec.EncodeRangeError` rather than being silently changed.
+  :class:`hevcan.codec.EncodeRangeError` rather than being silently changed.
 * Status counters saturate at their DBC maximum (the DBC documents them as saturating).
 * Debug values are clamped to the DBC range of their signal (taken from ``codec.spec``), NaN → 0:
   they are for logging and must never stop the command frames.
@@ -17,7 +17,7 @@ import functools
 
 import can
 
-from tcu_service.codec import CanCodec, E2ETransmitter
+from hevcan.codec import CanCodec, E2ETransmitter
 from tcu_service.types import TcuOutputs
 
 TCU_MOTOR_TORQUE_REQ = "TCU_MotorTorqueReq"

@@ -58,7 +58,7 @@ class InputValidity:
     stale_s : float
         0 while valid; otherwise the time since the last *good* frame of the message — one that
         passed the length, CRC and range checks and whose counter was not REPEATED
-        (:meth:`tcu_service.supervision.MessageStatus.invalid_for_s`; ∞ if none ever arrived).
+        (:meth:`hevcan.supervision.MessageStatus.invalid_for_s`; ∞ if none ever arrived).
         The 100 ms rule of DESIGN §4.2 compares this value: it runs while the message is silent,
         corrupted or frozen, not while intact frames arrive and the E2E_SM is still recovering.
     e2e_fault : bool

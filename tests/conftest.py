@@ -9,7 +9,7 @@ from typing import Callable, Mapping
 import can
 import pytest
 
-from tcu_service.codec import CanCodec, E2ETransmitter
+from hevcan.codec import CanCodec, E2ETransmitter
 
 _channel_ids = itertools.count()
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import can
 
 from tcu_service.calibration import NOMINAL
-from tcu_service.codec import CanCodec, E2ETransmitter
+from hevcan.codec import CanCodec, E2ETransmitter
 from tcu_service.types import InputValidity, TcuInputs
 
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)

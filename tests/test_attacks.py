@@ -20,7 +20,7 @@ from plant_emulator.attacks import ATTACK_CHANNEL, MAX_FRAME_RATE_HZ, is_attack_
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import FAULT_KINDS, Fault, FaultError, FaultSchedule
 from plant_emulator.scenario import load_scenario
-from tcu_service.supervision import FrameVerdict, RxSupervisor
+from hevcan.supervision import FrameVerdict, RxSupervisor
 
 MS = 0.001
 START, DUR = 0.300, 0.200
@@ -369,7 +369,7 @@ def test_cli_table_and_json(tmp_path, capsys) -> None:
 # ------------------------------------------------------------------------------ targeted coverage
 # Error paths of the safety code (codec, supervision, guard) that the scenarios above cannot reach.
 def _dbc_text() -> str:
-    from tcu_service.dbc import dbc_path
+    from hevcan.dbc import dbc_path
 
     return dbc_path().read_text()
 
@@ -377,7 +377,7 @@ def _dbc_text() -> str:
 def _codec_from(text: str):
     import cantools
 
-    from tcu_service.codec import CanCodec
+    from hevcan.codec import CanCodec
 
     return CanCodec(cantools.database.load_string(text, database_format="dbc", strict=False))
 
@@ -392,7 +392,7 @@ def _codec_from(text: str):
     (lambda s: s.replace('BA_ "GenMsgCycleTime" BO_ 160 10;', ""), "GenMsgCycleTime"),
 ])
 def test_codec_rejects_malformed_dbc(edit, match) -> None:
-    from tcu_service.codec import DbcError
+    from hevcan.codec import DbcError
 
     text = edit(_dbc_text())
     assert text != _dbc_text()
@@ -401,7 +401,7 @@ def test_codec_rejects_malformed_dbc(edit, match) -> None:
 
 
 def test_codec_load_errors_and_decode_fallback(tmp_path, codec) -> None:
-    from tcu_service.codec import DbcError, load_database
+    from hevcan.codec import DbcError, load_database
 
     with pytest.raises(DbcError, match="not found"):
         load_database(tmp_path / "missing.dbc")
@@ -418,10 +418,10 @@ def test_codec_load_errors_and_decode_fallback(tmp_path, codec) -> None:
 
 
 def test_supervision_corner_cases(codec, monkeypatch) -> None:
-    from tcu_service.supervision import E2EStateMachine, E2ESmConfig, SmState
+    from hevcan.supervision import E2EStateMachine, E2ESmConfig, SmState
 
     sm = E2EStateMachine(E2ESmConfig())
-    from tcu_service.supervision import E2EProfileStatus
+    from hevcan.supervision import E2EProfileStatus
 
     sm.check(E2EProfileStatus.OK)
     sm.reset()
@@ -430,7 +430,7 @@ def test_supervision_corner_cases(codec, monkeypatch) -> None:
     st = sup.status("EMS_Engine")
     assert st.invalid_for_s(1.0) == math.inf and not sup.all_valid()
     assert sup.frame_counts("EMS_Engine") == {}
-    from tcu_service.codec import E2ETransmitter
+    from hevcan.codec import E2ETransmitter
 
     tx = E2ETransmitter(codec)
     vals = {"EngineSpeed": 3000.0, "EngineTorqueActual": 80.0}

@@ -178,7 +178,7 @@ def test_log_decodes_with_cantools(nominal):
 def test_e2e_crc_of_every_logged_frame(nominal):
     import can
 
-    from tcu_service.codec import CanCodec
+    from hevcan.codec import CanCodec
 
     codec = CanCodec()
     n = bad = protected = 0

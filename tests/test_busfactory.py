@@ -7,7 +7,7 @@ import socket
 import can
 import pytest
 
-from tcu_service.busfactory import DEFAULT_MULTICAST_GROUP, BusOpenError, open_bus, resolve_bus_config
+from hevcan.busfactory import DEFAULT_MULTICAST_GROUP, BusOpenError, open_bus, resolve_bus_config
 
 
 def _socketcan_available() -> bool:

@@ -9,8 +9,8 @@ from pathlib import Path
 import cantools
 import pytest
 
-from tcu_service.codec import CanCodec, DbcError, load_database
-from tcu_service.dbc import dbc_path
+from hevcan.codec import CanCodec, DbcError, load_database
+from hevcan.dbc import dbc_path
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -147,3 +147,15 @@ def test_signal_names_used_by_code_exist(db) -> None:
                 checked += 1
     if not checked:
         pytest.skip("signal-naming modules not present yet")
+
+
+def test_message_name_constants_match_the_dbc() -> None:
+    from hevcan import messages
+
+    db = load_database(dbc_path())
+    assert set(messages.ALL) == {m.name for m in db.messages}
+    codec = CanCodec()
+    assert set(messages.PLANT_TO_TCU) | {messages.PLANT_TRUTH} == set(codec.names_sent_by("HCU")) | set(
+        codec.names_sent_by("EMS")) | set(codec.names_sent_by("MCU")) | set(codec.names_sent_by("ESC")) | set(
+        codec.names_sent_by("CAS")) | set(codec.names_sent_by("TSS")) | set(codec.names_sent_by("PLANT"))
+    assert set(messages.TCU_TO_PLANT) == set(codec.names_sent_by("TCU"))

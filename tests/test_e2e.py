@@ -8,7 +8,7 @@ import pytest
 from e2e.crc import calculate_crc8_h2f
 from e2e.p02 import e2e_p02_protect
 
-from tcu_service.codec import CanCodec, E2ETransmitter, EncodeRangeError
+from hevcan.codec import CanCodec, E2ETransmitter, EncodeRangeError
 
 
 def _p2_crc(data: bytes, data_id_list: bytes) -> int:

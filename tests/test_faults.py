@@ -24,8 +24,8 @@ from plant_emulator.faults import (
     register,
 )
 from plant_emulator.scenario import load_scenario
-from tcu_service.codec import CanCodec
-from tcu_service.supervision import FrameVerdict, RxSupervisor
+from hevcan.codec import CanCodec
+from hevcan.supervision import FrameVerdict, RxSupervisor
 
 MS = 0.001
 START, DUR = 0.300, 0.200  # window [0.3, 0.5)

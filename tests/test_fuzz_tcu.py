@@ -27,9 +27,9 @@ import can
 import pytest
 
 from tcu_helpers import KinematicCar
-from tcu_service.codec import COUNTER_MODULO
+from hevcan.codec import COUNTER_MODULO
 from tcu_service.node import TcuNode
-from tcu_service.supervision import FrameVerdict
+from hevcan.supervision import FrameVerdict
 from tcu_service.types import ShiftPhase
 
 from plant_emulator.attacks import protect

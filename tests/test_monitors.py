@@ -283,7 +283,7 @@ def test_bundle_stuck_open_check_is_opt_in() -> None:
 def test_carstate_delivers_all_four_wheels(codec, transmitter) -> None:
     """``TcuInputs.wheel_speeds_m_s`` carries FL, FR, RL, RR individually; the mean is unchanged."""
     from tcu_service import carstate
-    from tcu_service.supervision import RxSupervisor
+    from hevcan.supervision import RxSupervisor
 
     sup = RxSupervisor(codec, carstate.RX_MESSAGES)
     speeds = {"WheelSpeedFL": 36.0, "WheelSpeedFR": 18.0, "WheelSpeedRL": 9.0, "WheelSpeedRR": 0.0}

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tcu_service.codec import CanCodec, E2ETransmitter
-from tcu_service.supervision import FrameVerdict, RxSupervisor, SmState
+from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.supervision import FrameVerdict, RxSupervisor, SmState
 
 RX = ["HCU_Request", "EMS_Engine", "MCU_Motor", "ESC_WheelSpeeds", "CAS_Clutch", "TSS_Shafts"]
 CYCLE = 0.010
@@ -337,8 +337,8 @@ def test_never_received_is_infinitely_stale(sup) -> None:
 def test_e2e_sm_init_tolerates_exactly_one_error() -> None:
     """MaxErrInit = 1: OK, ERROR keeps INIT (1 error is allowed, 1 OK < MinOkInit), the next OK
     makes it VALID; a second ERROR in the window makes it INVALID."""
-    from tcu_service.supervision import E2EProfileStatus as S
-    from tcu_service.supervision import E2ESmConfig, E2EStateMachine
+    from hevcan.supervision import E2EProfileStatus as S
+    from hevcan.supervision import E2ESmConfig, E2EStateMachine
 
     sm = E2EStateMachine(E2ESmConfig())
     assert sm.check(S.OK) is SmState.INIT

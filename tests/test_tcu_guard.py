@@ -10,7 +10,7 @@ import pytest
 
 from tcu_service import tcucan
 from tcu_service.calibration import NOMINAL
-from tcu_service.codec import E2ETransmitter, EncodeRangeError
+from hevcan.codec import E2ETransmitter, EncodeRangeError
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.guard import OutputGuard
 from tcu_service.types import ShiftPhase, TcuOutputs

@@ -15,7 +15,7 @@ import can
 import pytest
 from can.interfaces.virtual import VirtualBus
 
-from tcu_service.codec import E2ETransmitter
+from hevcan.codec import E2ETransmitter
 from tcu_service.node import TcuNode
 from tcu_service.service import ServiceStats, run_service
 from tcu_service.types import ShiftPhase

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Iterable, Mapping
 
-from tcu_service.codec import COUNTER_MODULO, CanCodec, MessageSpec
+from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
 
 
 class FrameVerdict(Enum):

@@ -15,13 +15,11 @@ from typing import Any
 
 import can
 
+from hevcan.errors import BusOpenError
+
 DEFAULT_MULTICAST_GROUP = "ff11::4843:5531"  # interface-local scope (ff11), never leaves the host
 DEFAULT_VIRTUAL_CHANNEL = "hev_dct"
 SUPPORTED_HINT = "use --interface virtual (one process), udp_multicast (processes on one host) or socketcan (vcan0 / real hardware)"
-
-
-class BusOpenError(RuntimeError):
-    """The bus could not be opened; the message says what failed and what to use instead."""
 
 
 def _is_interface_local_ipv6(group: str) -> bool:

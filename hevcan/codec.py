@@ -1,6 +1,6 @@
 """CAN codec: DBC encoding/decoding (cantools) with AUTOSAR E2E Profile 22 protection.
 
-The DBC (``dbc/hev_dct.dbc``, shipped as ``tcu_service.dbc``) is the single source of frame IDs,
+The DBC (``dbc/hev_dct.dbc``, shipped as ``hevcan.dbc``) is the single source of frame IDs,
 lengths, scales, ranges, cycle times and E2E DataIDLists. This module knows *no* signal names
 except the two E2E header signals ``CHECKSUM`` (bits 0|8) and ``COUNTER`` (bits 8|4) that every
 protected message carries (opendbc / VW MQB ``Getriebe_11`` layout).
@@ -8,7 +8,7 @@ protected message carries (opendbc / VW MQB ``Getriebe_11`` layout).
 E2E Profile 22 on classic CAN is the Profile 2 algorithm (DESIGN §4.1): CRC8H2F (poly 0x2F,
 init/xor 0xFF) over bytes 1..7 followed by ``DataIDList[counter]``. The CRC itself comes from
 the ``autosar-e2e`` package (C implementation); the counter handling and the receive state
-machine are ours (``tcu_service.supervision``).
+machine are ours (``hevcan.supervision``).
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ import cantools
 from cantools.database.can import Database, Message
 from e2e.p02 import e2e_p02_check, e2e_p02_protect
 
-from tcu_service.dbc import dbc_path
+from hevcan.dbc import dbc_path
+from hevcan.errors import DbcError, EncodeRangeError
 
 CHECKSUM_SIGNAL = "CHECKSUM"
 COUNTER_SIGNAL = "COUNTER"
@@ -31,20 +32,6 @@ E2E_ATTRIBUTE = "E2E_DataIDList"
 CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
 START_DELAY_ATTRIBUTE = "GenMsgStartDelayTime"
 E2E_SIGNALS = frozenset({CHECKSUM_SIGNAL, COUNTER_SIGNAL})
-
-
-class DbcError(ValueError):
-    """The DBC file is missing, malformed, or violates the project's CAN-matrix rules."""
-
-
-class EncodeRangeError(ValueError):
-    """A physical value is outside the DBC range of its signal (or a signal is missing/unknown)."""
-
-    def __init__(self, message: str, signal: str, value: object, detail: str) -> None:
-        super().__init__(f"{message}.{signal} = {value!r}: {detail}")
-        self.message = message
-        self.signal = signal
-        self.value = value
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,29 @@
+"""Names of the messages in the DBC, as constants, so no module spells a message name by hand.
+
+Signal names stay in the one module per side that owns them (``tcu_service.carstate`` /
+``tcu_service.tcucan`` on the TCU, ``plant_emulator.plantcan`` on the plant); message names are
+shared by both sides, the bench and the logging tools. A test checks that this list and the DBC
+agree.
+"""
+
+from __future__ import annotations
+
+HCU_REQUEST = "HCU_Request"
+EMS_ENGINE = "EMS_Engine"
+MCU_MOTOR = "MCU_Motor"
+ESC_WHEEL_SPEEDS = "ESC_WheelSpeeds"
+CAS_CLUTCH = "CAS_Clutch"
+TSS_SHAFTS = "TSS_Shafts"
+TCU_MOTOR_TORQUE_REQ = "TCU_MotorTorqueReq"
+TCU_CLUTCH_CMD = "TCU_ClutchCmd"
+TCU_GEAR_CMD = "TCU_GearCmd"
+TCU_STATUS = "TCU_Status"
+TCU_CONTROL_DEBUG = "TCU_ControlDebug"
+PLANT_TRUTH = "PLANT_Truth"
+
+#: Messages the TCU receives (the plant's virtual ECUs send them).
+PLANT_TO_TCU: tuple[str, ...] = (HCU_REQUEST, EMS_ENGINE, MCU_MOTOR, ESC_WHEEL_SPEEDS, CAS_CLUTCH, TSS_SHAFTS)
+#: Messages the TCU sends every cycle.
+TCU_TO_PLANT: tuple[str, ...] = (TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_GEAR_CMD, TCU_STATUS, TCU_CONTROL_DEBUG)
+#: Every message of the matrix.
+ALL: tuple[str, ...] = PLANT_TO_TCU + TCU_TO_PLANT + (PLANT_TRUTH,)
