@@ -57,6 +57,10 @@ class MessageSpec:
     start_delay_s: float
     data_id_list: bytes | None  # 16 bytes, or None for unprotected messages (PLANT_Truth)
     signals: tuple[SignalSpec, ...]  # payload signals, E2E header excluded
+    #: frame format from the DBC: 29-bit identifier / CAN FD frame (both False here: classical
+    #: 11-bit frames); a received frame in another format is not this message
+    is_extended: bool = False
+    is_fd: bool = False
 
     @property
     def signal_names(self) -> frozenset[str]:
@@ -174,6 +178,8 @@ def _message_spec(message: Message) -> MessageSpec:
         start_delay_s=(delay if isinstance(delay, int) else 0) / 1000.0,
         data_id_list=data_id_list,
         signals=signals,
+        is_extended=bool(message.is_extended_frame),
+        is_fd=bool(message.is_fd),
     )
 
 

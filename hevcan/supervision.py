@@ -5,7 +5,12 @@ Pure and clock-free: every entry point takes the time ``t_s`` as an argument. Us
 
 Per frame (``on_frame``):
 
-* unknown IDs, extended/remote/error frames are ignored and counted;
+* a frame whose format differs from the DBC definition of its ID — CAN FD instead of classical
+  (or the reverse), extended instead of standard identifier, a remote frame, an error frame — is
+  *not* that message (python-can's filters and AUTOSAR CanIf's frame-type check do the same): it
+  is ignored with verdict ``WRONG_FORMAT`` and counted (``RxCounters.format_errors``), so it never
+  reaches the E2E state machine (an FD copy of a sensor frame would otherwise look REPEATED);
+* unknown IDs are ignored and counted;
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
   frame we sent recently (``udp_multicast`` loops our own datagrams back, DESIGN §5);
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
@@ -46,7 +51,8 @@ class FrameVerdict(Enum):
     CRC_ERROR = "CRC_ERROR"
     LENGTH_ERROR = "LENGTH_ERROR"
     RANGE_ERROR = "RANGE_ERROR"
-    UNKNOWN_ID = "UNKNOWN_ID"  # not in our RX list (or extended/remote/error frame)
+    UNKNOWN_ID = "UNKNOWN_ID"  # not in our RX list
+    WRONG_FORMAT = "WRONG_FORMAT"  # FD/extended/remote/error frame: not the DBC message of its ID
     INTRUSION = "INTRUSION"  # one of our own TX IDs, sent by someone else
     ECHO = "ECHO"  # our own frame looped back by the bus (udp_multicast)
 
@@ -193,6 +199,7 @@ class RxCounters:
     sequence_errors: int  # WRONGSEQUENCE and REPEATED frames
     unknown_frames: int
     intrusions: int
+    format_errors: int  # frames ignored because their format is not the DBC's (WRONG_FORMAT)
     echoes: int
     timeouts: int  # transitions into INVALID caused by missing frames
     invalid_events: int  # all transitions into INVALID
@@ -226,11 +233,14 @@ class RxSupervisor:
             self._rx[spec.frame_id] = MessageRxState(spec=spec, sm=E2EStateMachine(self.config))
         self._by_name = {s.spec.name: s for s in self._rx.values()}
         self.own_tx_ids = frozenset(own_tx_ids)
+        by_id = {sp.frame_id: sp for sp in codec.specs}
+        self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
         self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
         self._e2e_errors = 0
         self._sequence_errors = 0
         self._unknown = 0
+        self._format_errors = 0
         self._intrusions = 0
         self._echo_count = 0
         self._timeouts = 0
@@ -256,9 +266,19 @@ class RxSupervisor:
         is_extended: bool = False,
         is_remote: bool = False,
         is_error: bool = False,
+        is_fd: bool = False,
     ) -> FrameVerdict:
         """Check one received frame at time ``t_s``; never raises on any payload."""
-        if is_error or is_remote or is_extended:
+        rx = self._rx.get(frame_id)
+        if is_error or is_remote or (
+            (rx is not None or frame_id in self.own_tx_ids)
+            and (is_extended, is_fd) != self._format_of(frame_id, rx)
+        ):
+            self._format_errors += 1
+            if rx is not None:
+                rx.counts[FrameVerdict.WRONG_FORMAT] = rx.counts.get(FrameVerdict.WRONG_FORMAT, 0) + 1
+            return FrameVerdict.WRONG_FORMAT
+        if is_extended:  # a 29-bit identifier is another ID than the 11-bit one of the same value
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         if frame_id in self.own_tx_ids:
@@ -270,7 +290,6 @@ class RxSupervisor:
             self.last_intrusion_time_s = t_s
             self.last_intrusion_id = frame_id
             return FrameVerdict.INTRUSION
-        rx = self._rx.get(frame_id)
         if rx is None:
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
@@ -302,7 +321,15 @@ class RxSupervisor:
             is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
             is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
             is_error=msg.is_error_frame,  # type: ignore[attr-defined]
+            is_fd=bool(getattr(msg, "is_fd", False)),
         )
+
+    def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
+        """(is_extended, is_fd) of ``frame_id`` in the DBC (an own TX ID or an RX message)."""
+        if rx is not None:
+            return rx.spec.is_extended, rx.spec.is_fd
+        spec = self._own_specs.get(frame_id)
+        return (spec.is_extended, spec.is_fd) if spec is not None else (False, False)
 
     def _check(
         self, rx: MessageRxState, data: bytes, dlc: int | None
@@ -407,6 +434,7 @@ class RxSupervisor:
             e2e_errors=self._e2e_errors,
             sequence_errors=self._sequence_errors,
             unknown_frames=self._unknown,
+            format_errors=self._format_errors,
             intrusions=self._intrusions,
             echoes=self._echo_count,
             timeouts=self._timeouts,

@@ -61,6 +61,7 @@ class EmulatorCounters:
     echoes: int = 0  # our own frames looped back by the bus (udp_multicast)
     commands_rejected: int = 0  # TCU frames failing E2E / length / range / sequence
     intrusions: int = 0  # one of our IDs sent by someone else
+    format_errors: int = 0  # FD/extended/remote/error frames: not the DBC message of their ID
     fallbacks_active: dict[str, bool] = field(default_factory=dict)
     fallback_entries: dict[str, int] = field(default_factory=dict)
     fault_frames: dict[str, int] = field(default_factory=dict)
@@ -145,7 +146,9 @@ class Emulator:
             c.echoes += 1
             return verdict
         c.frames_received += 1
-        if verdict is FrameVerdict.INTRUSION:
+        if verdict is FrameVerdict.WRONG_FORMAT:
+            c.format_errors += 1
+        elif verdict is FrameVerdict.INTRUSION:
             c.intrusions += 1
         elif verdict not in (FrameVerdict.OK, FrameVerdict.UNKNOWN_ID, FrameVerdict.ECHO):
             c.commands_rejected += 1
@@ -305,6 +308,7 @@ class Emulator:
             f"gear={transmitting_gear(tr)} engine={tr.engine_speed_rad_s * 30 / math.pi:.0f} rpm "
             f"clutch_energy={tr.clutch_energy_j:.0f} J frames_sent={sum(c.frames_sent.values())} "
             f"frames_received={c.frames_received} echoes={c.echoes} commands_rejected={c.commands_rejected} "
+            f"wrong_format={c.format_errors} "
             f"fallback_entries[{fb}] shift_phase={self.last_commands.shift_phase}"
         )
 

@@ -73,6 +73,8 @@ class TcuNode:
     def on_message(self, msg: can.Message, t_s: float) -> None:
         verdict = self.supervisor.on_message(msg, t_s)
         self.verdicts[verdict] = self.verdicts.get(verdict, 0) + 1
+        if verdict is FrameVerdict.WRONG_FORMAT:  # not the DBC message of its ID: ignored, counted
+            return
         if verdict is FrameVerdict.INTRUSION:
             self.ladder.report_intrusion(t_s, msg.arbitration_id)
             return

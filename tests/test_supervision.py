@@ -126,13 +126,14 @@ def test_length_unknown_and_intrusion(codec, sup, make_frame) -> None:
     frame = make_frame("EMS_Engine")
     assert sup.on_frame(frame.arbitration_id, frame.data[:7], 0.0, dlc=7) is FrameVerdict.LENGTH_ERROR
     assert sup.on_frame(0x555, bytes(8), 0.0) is FrameVerdict.UNKNOWN_ID
-    assert sup.on_frame(0x0D0, bytes(8), 0.0, is_extended=True) is FrameVerdict.UNKNOWN_ID
+    assert sup.on_frame(0x0D0, bytes(8), 0.0, is_extended=True) is FrameVerdict.WRONG_FORMAT
+    assert sup.on_frame(0x7FF0, bytes(8), 0.0, is_extended=True) is FrameVerdict.UNKNOWN_ID
     own = make_frame("TCU_ClutchCmd")
     assert sup.on_message(own, 0.0) is FrameVerdict.INTRUSION
     sup.note_sent(own.arbitration_id, own.data)
     assert sup.on_message(own, 0.01) is FrameVerdict.ECHO
     c = sup.counters()
-    assert (c.e2e_errors, c.unknown_frames, c.intrusions, c.echoes) == (1, 2, 1, 1)
+    assert (c.e2e_errors, c.unknown_frames, c.format_errors, c.intrusions, c.echoes) == (1, 2, 1, 1, 1)
 
 
 def test_timeout_counter_and_invalid_duration(sup, make_frame) -> None:
