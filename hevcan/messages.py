@@ -27,3 +27,8 @@ PLANT_TO_TCU: tuple[str, ...] = (HCU_REQUEST, EMS_ENGINE, MCU_MOTOR, ESC_WHEEL_S
 TCU_TO_PLANT: tuple[str, ...] = (TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_GEAR_CMD, TCU_STATUS, TCU_CONTROL_DEBUG)
 #: Every message of the matrix.
 ALL: tuple[str, ...] = PLANT_TO_TCU + TCU_TO_PLANT + (PLANT_TRUTH,)
+
+#: ``TCU_GearCmd`` ``Shaft<n>GearTarget`` value "no request / hold": keep the engagement the shaft
+#: has now. The TCU sends it while it does not know the engaged gears, so the message stays cyclic
+#: (receivers' timeouts keep their meaning) without a guess that would move a synchronizer.
+GEAR_TARGET_HOLD = 7

@@ -192,7 +192,12 @@ class Tss:
         values = self.guard.update(status, t_s)
         if values is not None:
             cmd = plantcan.parse_tcu_gear_cmd(values)
-            self.targets = (cmd.shaft1_gear, cmd.shaft2_gear)
+            if cmd.shaft1_gear == plantcan.GEAR_TARGET_HOLD or cmd.shaft2_gear == plantcan.GEAR_TARGET_HOLD:
+                now = engaged()  # HOLD: no request, keep the present engagement of that shaft
+                self.targets = (now[0] if cmd.shaft1_gear == plantcan.GEAR_TARGET_HOLD else cmd.shaft1_gear,
+                                now[1] if cmd.shaft2_gear == plantcan.GEAR_TARGET_HOLD else cmd.shaft2_gear)
+            else:
+                self.targets = (cmd.shaft1_gear, cmd.shaft2_gear)
         elif self.guard.fallback and not self._was_fallback:
             self.targets = engaged()  # freeze what is engaged now
         self._was_fallback = self.guard.fallback

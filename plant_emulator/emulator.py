@@ -262,7 +262,8 @@ class Emulator:
         v = st[plantcan.TCU_GEAR_CMD].values
         if v is not None:
             g = plantcan.parse_tcu_gear_cmd(v)
-            kw.update(shaft1_gear_target=g.shaft1_gear, shaft2_gear_target=g.shaft2_gear)
+            kw.update(shaft1_gear_target=None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear,
+                      shaft2_gear_target=None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear)
         v = st[plantcan.TCU_STATUS].values
         if v is not None:
             s = plantcan.parse_tcu_status(v, self._phase_names)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Mapping
 
 from hevcan.codec import CanCodec
+from hevcan.messages import GEAR_TARGET_HOLD
 
 from .driveline import PlantTruth
 from .sensors import SensorReadings
@@ -143,7 +144,7 @@ class ClutchCommand:
 
 @dataclass(frozen=True)
 class GearCommand:
-    shaft1_gear: int
+    shaft1_gear: int  # GEAR_TARGET_HOLD = no request, keep the present engagement
     shaft2_gear: int
 
 

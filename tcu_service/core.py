@@ -9,8 +9,8 @@ controller (:mod:`tcu_service.guard`); the node applies it to what this returns.
 Commands per phase (clutch k drives input shaft k: odd gears on 1, even on 2):
 
 * start-up (inputs never all valid yet): FIXED_GEAR, both clutches open (0 mm), no torque
-  intervention, synchronizers held where TSS reports them (no ``TCU_GearCmd`` at all while TSS is
-  not valid). The same wait is re-entered when the whole rest bus is lost outside a shift.
+  intervention, synchronizers held where TSS reports them (``TCU_GearCmd`` = HOLD on both shafts while TSS
+  is not valid). The same wait is re-entered when the whole rest bus is lost outside a shift.
 * FIXED_GEAR(n): engaged clutch clamped with margin — position for
   ``min(capacity, max(clamp_factor·max(|T_demand|, |T_in|), clamp_floor))`` — other clutch open,
   idle shaft in neutral, no intervention.

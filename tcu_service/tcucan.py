@@ -18,6 +18,7 @@ import functools
 import can
 
 from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.messages import GEAR_TARGET_HOLD
 from tcu_service.types import TcuOutputs
 
 TCU_MOTOR_TORQUE_REQ = "TCU_MotorTorqueReq"
@@ -94,14 +95,19 @@ def create_control_debug(tx: E2ETransmitter, slip_est_rad_s: float, slip_ref_rad
 
 
 def create_frames(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> list[can.Message]:
-    """The TCU frames of one cycle from guarded outputs, in :data:`TX_MESSAGES` order: all five,
-    except ``TCU_GearCmd`` while ``out.gear_command_known`` is False (start-up, gears unknown)."""
+    """The five TCU frames of one cycle from guarded outputs, in :data:`TX_MESSAGES` order.
+
+    ``TCU_GearCmd`` is cyclic like the others: while ``out.gear_command_known`` is False
+    (start-up, engaged gears unknown) it carries ``GEAR_TARGET_HOLD`` on both shafts — "no
+    request, keep the present engagement" — rather than a guess or no frame at all."""
     frames = [
         create_motor_torque_req(tx, out.motor_torque_request_nm, out.torque_intervention, t_s),
         create_clutch_cmd(tx, out.clutch1_target_mm, out.clutch2_target_mm, t_s),
     ]
     if out.gear_command_known:
         frames.append(create_gear_cmd(tx, out.shaft1_gear_target, out.shaft2_gear_target, t_s))
+    else:
+        frames.append(create_gear_cmd(tx, GEAR_TARGET_HOLD, GEAR_TARGET_HOLD, t_s))
     frames.append(create_status(tx, out, t_s))
     frames.append(create_control_debug(tx, out.slip_estimate_rad_s, out.slip_reference_rad_s,
                                        out.output_torque_estimate_nm, out.output_torque_reference_nm, t_s))

@@ -199,9 +199,10 @@ class TcuOutputs:
     # TCU_GearCmd
     shaft1_gear_target: int = 0
     shaft2_gear_target: int = 0
-    #: False while the engaged gears are unknown (TSS not valid during start-up waiting): then no
-    #: TCU_GearCmd is sent at all — there is no "no request" value, and any value would move the
-    #: synchronizers of a car that is already driving (N/N would drop it out of gear)
+    #: False while the engaged gears are unknown (TSS not valid during start-up waiting): then
+    #: TCU_GearCmd carries the DBC's HOLD value on both shafts (no request: keep the present
+    #: engagement) — any gear value would move the synchronizers of a car that is already
+    #: driving (N/N would drop it out of gear)
     gear_command_known: bool = True
     # TCU_Status
     faults: FaultFlags = field(default_factory=FaultFlags)

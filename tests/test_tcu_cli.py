@@ -11,6 +11,7 @@ import time
 import can
 import pytest
 
+from hevcan.codec import CanCodec
 from tcu_service.cli import build_parser, main
 from tcu_service.types import ShiftPhase
 
@@ -54,10 +55,13 @@ def test_duration_run_exits_0(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "safe-state frames sent" in p.stderr
     frames = list(can.LogReader(str(log)))
-    # alone on the bus the TCU waits: four frames per 10 ms cycle for 0.3 s from the first tick,
-    # and no TCU_GearCmd at all (the engaged gears are unknown without TSS_Shafts)
-    assert len(frames) >= 4 * 30
-    assert 0x120 not in {f.arbitration_id for f in frames}
+    # alone on the bus the TCU waits: five frames per 10 ms cycle for 0.3 s from the first tick;
+    # TCU_GearCmd stays cyclic and says HOLD (the engaged gears are unknown without TSS_Shafts)
+    assert len(frames) >= 5 * 30
+    gear = [f for f in frames if f.arbitration_id == 0x120]
+    assert len(gear) >= 30
+    assert {(v["Shaft1GearTarget"], v["Shaft2GearTarget"]) for v in
+            (CanCodec().decode(0x120, f.data) for f in gear)} == {(7, 7)}
 
 
 def test_sigterm_sends_safe_frames_and_exits_0_within_1s(tmp_path, codec):

@@ -432,7 +432,7 @@ def test_torque_phase_waits_for_measured_release(controller_factory):
     assert n * TS == pytest.approx(0.10 + 0.06, abs=0.011)
 
 
-def test_no_gear_command_while_gears_are_unknown(controller_factory, codec):
+def test_gear_command_holds_while_gears_are_unknown(controller_factory, codec):
     from tcu_service.node import TcuNode
 
     c = controller_factory("pd")
@@ -440,10 +440,16 @@ def test_no_gear_command_while_gears_are_unknown(controller_factory, codec):
     assert not out.gear_command_known
     out = c.step(valid_inputs(engine_validity=INVALID), TS)
     assert out.gear_command_known and (out.shaft1_gear_target, out.shaft2_gear_target) == (1, 0)
-    # on the bus: the node sends four frames, no TCU_GearCmd, before any TSS frame
+    # on the bus: all five frames every cycle; before any TSS frame TCU_GearCmd says HOLD
+    from hevcan.messages import GEAR_TARGET_HOLD
+
     node = TcuNode(codec, controller="pd")
-    ids = {f.arbitration_id for f in node.step(0.0)}
-    assert codec.spec("TCU_GearCmd").frame_id not in ids and len(ids) == 4
+    for k in range(3):
+        frames = {f.arbitration_id: f for f in node.step(k * TS)}
+        gear_id = codec.spec("TCU_GearCmd").frame_id
+        assert len(frames) == 5 and gear_id in frames
+        v = codec.decode(gear_id, frames[gear_id].data)
+        assert (v["Shaft1GearTarget"], v["Shaft2GearTarget"]) == (GEAR_TARGET_HOLD, GEAR_TARGET_HOLD)
 
 
 def _lost(stale):

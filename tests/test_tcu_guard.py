@@ -149,7 +149,7 @@ def test_commands_are_never_silently_clamped(codec):
     with pytest.raises(EncodeRangeError):
         tcucan.create_motor_torque_req(tx, 300.0, True)
     with pytest.raises(EncodeRangeError):
-        tcucan.create_gear_cmd(tx, 7, 0)
+        tcucan.create_gear_cmd(tx, 8, 0)  # 7 is HOLD, 8 is outside the DBC range
 
 
 def test_debug_values_are_clamped_to_dbc_range(codec):
