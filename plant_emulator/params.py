@@ -205,3 +205,106 @@ class PlantParams:
 
 
 NOMINAL = PlantParams()
+
+
+@dataclass(frozen=True)
+class Bound:
+    """Allowed physical range of one parameter: ``lo < v`` (``lo <= v`` if ``lo_closed``), ``v <= hi``."""
+
+    lo: float
+    hi: float
+    lo_closed: bool = False
+    unit: str = ""
+
+    def contains(self, v: float) -> bool:
+        return math.isfinite(v) and (v >= self.lo if self.lo_closed else v > self.lo) and v <= self.hi
+
+    def describe(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{'[' if self.lo_closed else '('}{self.lo:g}, {self.hi:g}]{unit}"
+
+
+def _pos(hi: float, unit: str = "") -> Bound:
+    return Bound(0.0, hi, False, unit)
+
+
+def _nonneg(hi: float, unit: str = "") -> Bound:
+    return Bound(0.0, hi, True, unit)
+
+
+#: Physical bounds of every :class:`PlantParams` field (tuples: every element). Out of bounds is
+#: an error naming the key, the value and this range (``--set`` and scenario files alike).
+PARAM_BOUNDS: dict[str, Bound] = {
+    "dt_s": Bound(1e-5, 0.01, True, "s"),
+    "substeps": Bound(1, 1000, True),
+    "vehicle_mass_kg": Bound(100.0, 40_000.0, True, "kg"),
+    "wheel_radius_m": Bound(0.1, 1.0, True, "m"),
+    "wheels_inertia_kg_m2": _pos(100.0, "kg·m²"),
+    "rolling_resistance": _nonneg(0.1),
+    "drag_coefficient": _nonneg(2.0),
+    "frontal_area_m2": _nonneg(15.0, "m²"),
+    "air_density_kg_m3": _nonneg(2.0, "kg/m³"),
+    "gravity_m_s2": _pos(30.0, "m/s²"),
+    "road_grade_pct": Bound(-30.0, 30.0, True, "%"),
+    "rolling_resistance_speed_eps_m_s": _pos(1.0, "m/s"),
+    "gear_ratios": _pos(20.0),
+    "final_drives": _pos(20.0),
+    "input_inertia_kg_m2": _pos(10.0, "kg·m²"),
+    "shaft_inertia_kg_m2": _pos(1.0, "kg·m²"),
+    "output_inertia_kg_m2": _pos(1.0, "kg·m²"),
+    "shaft_stiffness_nm_rad": _pos(1e7, "N·m/rad"),
+    "shaft_damping_nm_s_rad": _nonneg(1e5, "N·m·s/rad"),
+    "clutch_friction_coefficient": _pos(1.0),
+    "clutch_friction_faces": Bound(1, 20, True),
+    "clutch_mean_radius_m": _pos(0.5, "m"),
+    "clutch_static_peak_factor": Bound(1.0, 3.0, True),
+    "clutch_kiss_point_mm": _nonneg(50.0, "mm"),
+    "clutch_full_stroke_mm": _pos(50.0, "mm"),
+    "clutch_force_full_n": _pos(1e5, "N"),
+    "clutch_linear_fraction": _nonneg(1.0),
+    "clutch_mu_temp_ref_c": Bound(-40.0, 400.0, True, "°C"),
+    "clutch_mu_temp_coeff_per_k": Bound(-0.01, 0.01, True, "1/K"),
+    "clutch_mu_temp_factor_min": _pos(1.0),
+    "clutch_mu_temp_factor_max": Bound(1.0, 5.0, True),
+    "clutch_mu_slip_gain": Bound(-0.5, 1.0, True),
+    "clutch_mu_slip_ref_rad_s": _pos(1000.0, "rad/s"),
+    "clutch_heat_capacity_j_k": _pos(1e6, "J/K"),
+    "clutch_cooling_w_k": _nonneg(1e4, "W/K"),
+    "ambient_temp_c": Bound(-40.0, 200.0, True, "°C"),
+    "clutch_initial_temp_c": Bound(-40.0, 400.0, True, "°C"),
+    "clutch_actuator_tau_s": _pos(1.0, "s"),
+    "clutch_actuator_rate_mm_s": _pos(10_000.0, "mm/s"),
+    "motor_torque_tau_s": _pos(1.0, "s"),
+    "motor_torque_max_nm": _nonneg(2000.0, "N·m"),
+    "motor_power_max_w": _nonneg(1e6, "W"),
+    "engine_torque_tau_s": _pos(2.0, "s"),
+    "engine_torque_max_nm": _nonneg(2000.0, "N·m"),
+    "idle_speed_rpm": Bound(300.0, 3000.0, True, "rpm"),
+    "synchro_presync_time_s": _nonneg(2.0, "s"),
+    "synchro_cone_torque_nm": _pos(1000.0, "N·m"),
+    "synchro_engage_time_s": _nonneg(2.0, "s"),
+    "synchro_disengage_time_s": _nonneg(2.0, "s"),
+    "synchro_max_speed_diff_rad_s": _pos(2000.0, "rad/s"),
+    "speed_noise_std_rpm": _nonneg(1000.0, "rpm"),
+    "wheel_speed_noise_std_kmh": _nonneg(50.0, "km/h"),
+    "position_noise_std_mm": _nonneg(5.0, "mm"),
+    "torque_noise_std_nm": _nonneg(500.0, "N·m"),
+}
+
+
+def check_bounds(params: PlantParams, prefix: str = "plant.") -> None:
+    """Raise ``ValueError`` naming the first field outside :data:`PARAM_BOUNDS` (or a clutch
+    stroke with the kiss point not below the full stroke), its value and the allowed range."""
+    for name, bound in PARAM_BOUNDS.items():
+        value = getattr(params, name)
+        for v in (value if isinstance(value, tuple) else (value,)):
+            if not bound.contains(float(v)):
+                shown = ",".join(f"{x:g}" for x in value) if isinstance(value, tuple) else f"{value:g}"
+                each = "each element " if isinstance(value, tuple) else ""
+                raise ValueError(f"{prefix}{name} = {shown} is out of range: {each}allowed {bound.describe()}")
+    if not params.clutch_kiss_point_mm < params.clutch_full_stroke_mm:
+        raise ValueError(f"{prefix}clutch_kiss_point_mm = {params.clutch_kiss_point_mm:g} must be below "
+                         f"{prefix}clutch_full_stroke_mm = {params.clutch_full_stroke_mm:g}")
+    if not params.clutch_mu_temp_factor_min <= 1.0 <= params.clutch_mu_temp_factor_max:
+        raise ValueError(f"{prefix}clutch_mu_temp_factor_min <= 1 <= {prefix}clutch_mu_temp_factor_max "
+                         f"must hold, got {params.clutch_mu_temp_factor_min:g} and {params.clutch_mu_temp_factor_max:g}")

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from .faults import Fault, FaultError
-from .params import GEAR_COUNT, PlantParams
+from .params import GEAR_COUNT, PlantParams, check_bounds
 
 PACKAGE = "plant_emulator.scenarios"
 
@@ -143,10 +143,9 @@ def _key_type(key: str) -> type:
         return SCENARIO_KEYS[name]
     if section == "plant" and name in _PLANT_TYPES:
         return _PLANT_TYPES[name]
-    keys = valid_keys()
-    close = difflib.get_close_matches(key, keys, n=5, cutoff=0.5)
-    rest = [k for k in keys if k not in close]
-    raise ScenarioError(f"unknown key {key!r}; valid keys: {', '.join(close + rest)}")
+    close = difflib.get_close_matches(key, valid_keys(), n=5, cutoff=0.3)
+    hint = f"closest: {', '.join(close)}; " if close else ""
+    raise ScenarioError(f"unknown key {key!r}; {hint}--list-keys lists all {len(valid_keys())}")
 
 
 _TYPE_NAMES = {float: "float", int: "int", bool: "bool (true/false)", str: "string", tuple: "comma-separated numbers"}
@@ -211,14 +210,37 @@ def _coerce(key: str, want: type, value: Any, default_len: int | None = None) ->
     raise bad()
 
 
+#: physical / DBC bounds of the numeric ``scenario.*`` keys: (low, high, unit)
+SCENARIO_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "duration_s": (0.0, 3600.0, "s"),  # low bound exclusive
+    "driver_torque_nm": (-200.0, 320.0, "N·m"),  # DBC DriverTorqueDemand
+    "motor_base_torque_nm": (-200.0, 320.0, "N·m"),
+    "inertia_phase_time_ms": (0.0, 1275.0, "ms"),  # DBC InertiaPhaseTimeTarget
+}
+
+
 def _check_scenario(s: Scenario) -> Scenario:
-    if not s.duration_s > 0:
-        raise ScenarioError(f"scenario {s.name!r}: duration_s must be > 0, got {s.duration_s}")
+    if not 0 < s.duration_s <= SCENARIO_BOUNDS["duration_s"][1]:
+        raise ScenarioError(f"scenario.duration_s = {s.duration_s:g} is out of range: allowed (0, 3600] s")
+    for key in ("driver_torque_nm", "motor_base_torque_nm", "inertia_phase_time_ms"):
+        lo, hi, unit = SCENARIO_BOUNDS[key]
+        v = getattr(s, key)
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ScenarioError(f"scenario.{key} = {v:g} is out of range: allowed [{lo:g}, {hi:g}] {unit}")
+    if s.seed < 0:
+        raise ScenarioError(f"seed = {s.seed} is out of range: allowed 0 or more")
+    try:
+        check_bounds(s.plant)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
     if not 0 <= s.initial_gear <= GEAR_COUNT:
         raise ScenarioError(f"scenario {s.name!r}: initial_gear must be 0..{GEAR_COUNT}, got {s.initial_gear}")
     if not 0 <= s.initial_speed_kmh <= 250:
         raise ScenarioError(f"scenario {s.name!r}: initial_speed_kmh must be 0..250, got {s.initial_speed_kmh}")
     for ev in s.events:
+        if not 0 <= ev.t_s <= s.duration_s:
+            raise ScenarioError(f"scenario {s.name!r}: event t_s must be in [0, duration_s = {s.duration_s:g}] s, "
+                                f"got {ev.t_s:g}")
         if not 0 <= ev.target_gear <= GEAR_COUNT:
             raise ScenarioError(f"scenario {s.name!r}: event target_gear must be 0..{GEAR_COUNT}, got {ev.target_gear}")
     return s
@@ -233,7 +255,8 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str | tuple[str, Any
             key, sep, raw = item.partition("=")
             key = key.strip()
             if not sep or not key:
-                raise ScenarioError(f"override {item!r} is not KEY=VALUE; valid keys: {', '.join(valid_keys())}")
+                raise ScenarioError(f"override {item!r} is not KEY=VALUE (e.g. plant.vehicle_mass_kg=1700); "
+                                    "--list-keys lists the keys")
             value: Any = raw.strip()
         else:
             key, value = item

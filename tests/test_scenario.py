@@ -93,9 +93,9 @@ def test_unknown_key_names_the_key_and_lists_choices_closest_first() -> None:
         load_scenario("upshift_1_2", ["plant.vehicle_mass=1600"])
     msg = str(err.value)
     assert "'plant.vehicle_mass'" in msg
-    choices = msg.split("valid keys: ", 1)[1].split(", ")
-    assert choices[0] == "plant.vehicle_mass_kg"
-    assert set(choices) == set(valid_keys())
+    choices = msg.split("closest: ", 1)[1].split("; ", 1)[0].split(", ")
+    assert choices[0] == "plant.vehicle_mass_kg" and len(choices) == 5
+    assert set(choices) <= set(valid_keys()) and "--list-keys" in msg and len(msg) < 300
     with pytest.raises(ScenarioError, match="unknown key 'bogus'"):
         load_scenario("upshift_1_2", ["bogus=1"])
 
