@@ -3,22 +3,46 @@
 Both the TCU (``tcu_service``) and the rest-bus simulation (``plant_emulator``) use this package;
 neither owns it and neither imports the other, so a codec or supervision bug cannot hide on both
 sides of the closed loop at once.
+
+The public names below are imported on first use (PEP 562), so ``import hevcan`` — which every
+console script does before parsing its arguments — stays as light as the standard library.
 """
 
-from hevcan.busfactory import DEFAULT_MULTICAST_GROUP, DEFAULT_VIRTUAL_CHANNEL, open_bus, resolve_bus_config
-from hevcan.codec import COUNTER_MODULO, CanCodec, E2ETransmitter, MessageSpec, SignalSpec, load_database
-from hevcan.dbc import dbc_path
-from hevcan.errors import BusOpenError, DbcError, EncodeRangeError, HevcanError
-from hevcan.node import BusNode
-from hevcan.supervision import FrameVerdict, MessageStatus, RxSupervisor, SmState
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS: dict[str, str] = {
+    "DEFAULT_MULTICAST_GROUP": "hevcan.busfactory",
+    "DEFAULT_VIRTUAL_CHANNEL": "hevcan.busfactory",
+    "open_bus": "hevcan.busfactory",
+    "resolve_bus_config": "hevcan.busfactory",
+    "COUNTER_MODULO": "hevcan.codec",
+    "CanCodec": "hevcan.codec",
+    "E2ETransmitter": "hevcan.codec",
+    "MessageSpec": "hevcan.codec",
+    "SignalSpec": "hevcan.codec",
+    "load_database": "hevcan.codec",
+    "dbc_path": "hevcan.dbc",
+    "BusOpenError": "hevcan.errors",
+    "DbcError": "hevcan.errors",
+    "EncodeRangeError": "hevcan.errors",
+    "HevcanError": "hevcan.errors",
+    "BusNode": "hevcan.node",
+    "FrameVerdict": "hevcan.supervision",
+    "MessageStatus": "hevcan.supervision",
+    "RxSupervisor": "hevcan.supervision",
+    "SmState": "hevcan.supervision",
+}
 
 __all__ = [
-    "BusNode",
-    "BusOpenError",
     "COUNTER_MODULO",
-    "CanCodec",
     "DEFAULT_MULTICAST_GROUP",
     "DEFAULT_VIRTUAL_CHANNEL",
+    "BusNode",
+    "BusOpenError",
+    "CanCodec",
     "DbcError",
     "E2ETransmitter",
     "EncodeRangeError",
@@ -31,4 +55,19 @@ __all__ = [
     "SmState",
     "dbc_path",
     "load_database",
+    "open_bus",
+    "resolve_bus_config",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'hevcan' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -31,7 +31,8 @@ COMMAND_TIMEOUT_S = 0.100  # DESIGN §4.2: fallback when valid commands stop for
 class CommandGuard:
     """Tracks one TCU command message: valid → apply; invalid < timeout → hold; else fallback."""
 
-    __slots__ = ("name", "timeout_s", "last_valid_s", "values", "fallback", "fallback_entries", "ever_valid")
+    __slots__ = ("name", "timeout_s", "last_valid_s", "values", "fallback", "fallback_entries", "ever_valid",
+                 "losses")
 
     def __init__(self, name: str, start_s: float = 0.0, timeout_s: float = COMMAND_TIMEOUT_S) -> None:
         self.name = name
@@ -41,6 +42,7 @@ class CommandGuard:
         self.fallback = False
         self.fallback_entries = 0
         self.ever_valid = False
+        self.losses = 0  # fallback entries after a valid command had been seen (the TCU was lost)
 
     def update(self, status: MessageStatus, t_s: float) -> Mapping[str, float] | None:
         """Values to apply now, or ``None`` (no valid command yet / fallback active)."""
@@ -55,6 +57,8 @@ class CommandGuard:
             if not self.fallback:
                 self.fallback = True
                 self.fallback_entries += 1
+                if self.ever_valid:
+                    self.losses += 1
             return None
         return self.values  # hold the last valid command (None before the first one)
 

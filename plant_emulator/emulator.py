@@ -12,6 +12,12 @@
    ``(t_ms − delay) mod cycle = 0`` — passes them through the bus-layer faults and returns them.
 
 Same scenario and seed → the same frames, byte for byte.
+
+Start-up hold (``holding=True``, used by ``plant-emulator run --wait-tcu``): the scenario clock is
+held at 0 — the plant is not advanced, the scenario's events and faults do not run, the car stays
+in its initial state — while the supervision runs and every cyclic frame is sent, until
+:meth:`release` (the service calls it once the TCU's command frames are VALID). From then on the
+scenario time is the bus time minus the release time; the frames keep their cycle and counters.
 """
 
 from __future__ import annotations
@@ -134,6 +140,25 @@ class Emulator:
         self.inputs: PlantInputs | None = None
         self._cmd_dirty = True
         self._cmd_recheck_s = 0.0
+        self.holding = False  # start-up hold: scenario clock at 0 until release()
+        self.scenario_start_s = 0.0  # bus time at which the scenario time is 0
+        self.safe_state_seen_s: float | None = None  # first TCU_Status with SHIFT_PHASE SAFE_STATE
+        self._status_id = self.codec.spec(plantcan.TCU_STATUS).frame_id
+        self._safe_phase = next((k for k, v in self._phase_names.items() if v == "SAFE_STATE"), None)
+
+    # ------------------------------------------------------------------ start-up hold
+    def tcu_commands_valid(self) -> bool:
+        """All TCU command messages are E2E VALID with values (the TCU is there)."""
+        return all(self.rx.status(n).valid for n in plantcan.COMMAND_MESSAGES)
+
+    def release(self, t_s: float) -> None:
+        """End the start-up hold: bus time ``t_s`` becomes scenario time 0. The command guards
+        start their 100 ms rule here, as they would have at a start without hold."""
+        self.holding = False
+        self.scenario_start_s = t_s
+        for guard in (self.mcu.guard, self.cas.guard, self.tss.guard):
+            guard.last_valid_s = max(guard.last_valid_s, t_s)
+        self._cmd_dirty = True
 
     # ------------------------------------------------------------------ node protocol
     def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict:
@@ -141,6 +166,11 @@ class Emulator:
         verdict = self.rx.on_message(msg, t_s)
         if msg.arbitration_id in self._cmd_ids:
             self._cmd_dirty = True
+        elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
+              and self.safe_state_seen_s is None and not self.holding):
+            values = self.rx.status(plantcan.TCU_STATUS).values
+            if values is not None and int(values["ShiftPhase"]) == self._safe_phase:
+                self.safe_state_seen_s = t_s - self.scenario_start_s
         c = self._counters
         if verdict is FrameVerdict.ECHO:
             c.echoes += 1
@@ -155,30 +185,36 @@ class Emulator:
         return verdict
 
     def step(self, t_s: float) -> list[can.Message]:
-        """Advance the plant 1 ms from ``t_s``; return the frames due in this millisecond."""
+        """Advance the plant 1 ms from bus time ``t_s``; return the frames due in this millisecond.
+
+        While :attr:`holding`, only the supervision runs and the frames are sent (plant, scenario
+        and faults wait at scenario time 0)."""
         k = int(round(t_s * 1000.0))
-        self.time_s = t_s
         rx = self.rx
         if k % SUPERVISION_CYCLE_MS == 0 and k != self._last_tick_ms:
             rx.tick(t_s)
             self._last_tick_ms = k
             self._cmd_dirty = True
+        if self.holding:
+            return self._hold_frames(k, t_s)
+        ts = t_s - self.scenario_start_s  # scenario time (= t_s unless there was a start-up hold)
+        self.time_s = ts
         if self._cmd_dirty or t_s >= self._cmd_recheck_s:
             self._update_commands(t_s)
-        hcu = self.hcu.update(t_s)
+        hcu = self.hcu.update(ts)
         engine = self.ems.update(hcu)
         motor = self.mcu.request(hcu)
         c1, c2 = self.cas.targets_mm
         g1, g2 = self.tss.targets
         faults = self.faults
         if faults:
-            faults.update_plant(self.plant, t_s)
+            faults.update_plant(self.plant, ts)
         u = self.inputs
         if u is None or (u.engine_torque_request_nm, u.motor_torque_request_nm, u.clutch1_position_cmd_mm,
                          u.clutch2_position_cmd_mm, u.shaft1_gear_target, u.shaft2_gear_target) != (
                 engine, motor, c1, c2, g1, g2):
             self.inputs = u = PlantInputs(engine, motor, c1, c2, g1, g2)
-        self.plant.step(t_s, u)
+        self.plant.step(ts, u)
         self.steps += 1
         self._sensor_cache = None
 
@@ -195,7 +231,7 @@ class Emulator:
             else:
                 frames.append(tx.frame(name, values, t_s))  # type: ignore[arg-type]
         if faults:
-            processed = faults.process(frames, t_s)  # type: ignore[arg-type]
+            processed = faults.process(frames, ts)  # type: ignore[arg-type]
             out = []
             for fr in processed:
                 faults.note_sent(fr)
@@ -211,6 +247,19 @@ class Emulator:
             if name is not None:
                 sent[name] = sent.get(name, 0) + 1
         return out  # type: ignore[return-value]
+
+    def _hold_frames(self, k: int, t_s: float) -> list[can.Message]:
+        """The frames due at bus millisecond ``k`` while held: the initial state, no faults."""
+        out: list[can.Message] = []
+        sent = self._counters.frames_sent
+        for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+            if k < delay_ms or (k - delay_ms) % cycle_ms:
+                continue
+            msg = self.tx.frame(name, self._saturate(name, build()), t_s)
+            self.rx.note_sent(msg.arbitration_id, msg.data)
+            sent[name] = sent.get(name, 0) + 1
+            out.append(msg)
+        return out
 
     def _update_commands(self, t_s: float) -> None:
         rx = self.rx

@@ -41,15 +41,12 @@ import can
 
 from hevcan.codec import CanCodec, MessageSpec
 
+from .errors import FaultError
 from .plantcan import TX_MESSAGES, TX_MESSAGES_BY_NODE
 from .sensors import SENSOR_NAMES
 
 _EPS = 1e-9
 _REQUIRED = object()
-
-
-class FaultError(ValueError):
-    """A fault entry is malformed (unknown kind, target or parameter, wrong type)."""
 
 
 # ----------------------------------------------------------------------------------------------

@@ -44,14 +44,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from .errors import ScenarioError
 from .faults import Fault, FaultError
 from .params import GEAR_COUNT, PlantParams, check_bounds
 
 PACKAGE = "plant_emulator.scenarios"
-
-
-class ScenarioError(ValueError):
-    """A scenario cannot be loaded or an override is invalid (message says which and why)."""
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,12 @@ late (the stock loop rounds timeouts up to whole ms) it catches up by stepping e
 millisecond in one go — physics steps are cheap — and counts the lateness. One wake-up is
 snapshot → step(s) → send, with no ``await`` in between.
 
+Start-up order (``wait_tcu_s``): with ``tcu_required = true`` the scenario clock is held at 0
+(:attr:`plant_emulator.emulator.Emulator.holding`: car in its initial state, cyclic frames sent)
+until the TCU's command frames are VALID; after ``wait_tcu_s`` without them the run stops with
+``stopped_by="no_tcu"``. At the end :meth:`EmulatorResult.problems` says whether the scenario's
+events completed (target gear reached, no SAFE_STATE, TCU not lost, TCU seen at all).
+
 ``trace_row`` / ``TRACE_COLUMNS`` build the DESIGN §6.3 trace rows (plant truth + the commands
 received); the lockstep bench reuses them.
 """
@@ -108,7 +114,7 @@ class TraceWriter:
 @dataclass
 class EmulatorResult:
     scenario: str
-    stopped_by: str  # "duration", "scenario_end", "stop_event", "cancelled"
+    stopped_by: str  # "duration", "scenario_end", "stop_event", "cancelled", "no_tcu"
     sim_time_s: float
     wall_time_s: float
     steps: int
@@ -119,10 +125,13 @@ class EmulatorResult:
     max_lateness_s: float
     kpi_summary: str
     counters: EmulatorCounters = field(default_factory=EmulatorCounters)
+    wait_s: float = 0.0  # start-up hold: bus time until the TCU's commands were VALID
+    problems: tuple[str, ...] = ()  # why the scenario did not complete (empty: it did)
 
     def summary_line(self) -> str:
         return (
-            f"{self.kpi_summary} | stopped_by={self.stopped_by} wall={self.wall_time_s:.2f} s "
+            f"{self.kpi_summary} | stopped_by={self.stopped_by} waited_for_tcu={self.wait_s:.2f} s "
+            f"wall={self.wall_time_s:.2f} s "
             f"send_errors={self.send_errors} late_wakeups={self.late_wakeups} "
             f"max_lateness={self.max_lateness_s * 1000:.1f} ms"
         )
@@ -138,12 +147,20 @@ async def run_emulator(
     *,
     codec: CanCodec | None = None,
     emulator: Emulator | None = None,
+    wait_tcu_s: float | None = None,
 ) -> EmulatorResult:
-    """Run ``scenario`` in real time on ``bus`` until ``duration_s`` (default: the scenario's
-    duration), ``stop_event`` or cancellation. The caller owns (and shuts down) the bus."""
+    """Run ``scenario`` in real time on ``bus`` until ``duration_s`` of scenario time (default:
+    the scenario's duration), ``stop_event`` or cancellation. The caller owns (and shuts down)
+    the bus.
+
+    ``wait_tcu_s``: if set (> 0) and the scenario has ``tcu_required``, hold the scenario clock at
+    0 until the TCU's command frames are VALID, at most ``wait_tcu_s`` of bus time."""
     loop = asyncio.get_running_loop()
     emu = emulator if emulator is not None else Emulator(scenario, codec)
     end_s = duration_s if duration_s is not None else scenario.duration_s
+    hold = bool(wait_tcu_s) and scenario.tcu_required
+    emu.holding = hold
+    wait_s = 0.0
     trace = TraceWriter(trace_path) if trace_path else None
     logger: can.Listener | None = None
     notifier: can.Notifier | None = None
@@ -188,16 +205,25 @@ async def run_emulator(
             finished = False
             while k <= due:
                 t = k * STEP_S
-                if t >= end_s - 1e-9:
+                if emu.holding:
+                    if emu.tcu_commands_valid():
+                        emu.release(t)
+                        wait_s = t
+                    elif t >= wait_tcu_s - 1e-9:  # type: ignore[operator]
+                        stopped_by = "no_tcu"
+                        break
+                if not emu.holding and t - emu.scenario_start_s >= end_s - 1e-9:
                     finished = True
                     break
+                held = emu.holding
                 out = emu.step(t)
                 k += 1
-                if trace is not None:
+                if trace is not None and not held:
                     trace.write(trace_row(emu))
+                ts = t - emu.scenario_start_s
                 for msg in out:
                     msg.timestamp = time.time()
-                    err = faults.send_error(msg, t) if faults else None
+                    err = faults.send_error(msg, ts) if faults and not held else None
                     try:
                         if err is not None:
                             raise err
@@ -212,6 +238,8 @@ async def run_emulator(
             if finished:
                 stopped_by = "duration" if duration_s is not None else "scenario_end"
                 break
+            if stopped_by == "no_tcu":
+                break
             await asyncio.sleep(max(0.0, t0 + k * STEP_S - loop.time()))
     finally:
         if notifier is not None:
@@ -220,10 +248,11 @@ async def run_emulator(
             trace.close()
         if logger is not None:
             logger.stop()
+    sim_time_s = max(0.0, k * STEP_S - emu.scenario_start_s) if not emu.holding else 0.0
     return EmulatorResult(
         scenario=scenario.name,
         stopped_by=stopped_by,
-        sim_time_s=k * STEP_S,
+        sim_time_s=sim_time_s,
         wall_time_s=time.perf_counter() - wall0,
         steps=k,
         frames_sent=frames_sent,
@@ -233,4 +262,36 @@ async def run_emulator(
         max_lateness_s=max_late,
         kpi_summary=emu.kpi_summary(),
         counters=emu.counters,
+        wait_s=wait_s if not emu.holding else k * STEP_S,
+        problems=scenario_problems(emu, stopped_by, wait_tcu_s),
     )
+
+
+def scenario_problems(emu: Emulator, stopped_by: str, wait_tcu_s: float | None = None) -> tuple[str, ...]:
+    """Why a run's scenario did not complete, one phrase each (empty: it completed).
+
+    Checked only for runs that reached their end (``duration`` / ``scenario_end``) or found no
+    TCU; a run stopped by the user is not judged. A scenario without ``tcu_required`` only
+    needs to reach its end."""
+    sc = emu.scenario
+    if stopped_by == "no_tcu":
+        return (f"no TCU: its command frames were not VALID within --wait-tcu {wait_tcu_s:g} s "
+                "(start tcu-service on the same interface and channel)",)
+    if stopped_by not in ("duration", "scenario_end") or not sc.tcu_required:
+        return ()
+    problems = []
+    c = emu.counters
+    guards = {"MCU": emu.mcu.guard, "CAS": emu.cas.guard, "TSS": emu.tss.guard}
+    if not any(g.ever_valid for g in guards.values()):
+        problems.append(f"no valid TCU command was received ({c.frames_received} frames received)")
+    else:
+        lost = [n for n, g in guards.items() if g.losses]
+        if lost:
+            problems.append(f"TCU lost mid-run: valid commands stopped for 100 ms ({', '.join(lost)} fell back)")
+    if emu.safe_state_seen_s is not None:
+        problems.append(f"the TCU entered SAFE_STATE at t = {emu.safe_state_seen_s:.3f} s")
+    target = sc.target_gear_at(emu.time_s)
+    gear = transmitting_gear(emu.truth)
+    if gear != target:
+        problems.append(f"target gear {target} not reached (transmitting gear {gear} at t = {emu.time_s:.3f} s)")
+    return tuple(problems)

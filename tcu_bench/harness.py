@@ -34,6 +34,7 @@ import can
 import numpy as np
 
 from . import kpis as K
+from .errors import BenchError
 
 PLANT_DT_S = 0.001
 TCU_PERIOD_MS = 10
@@ -86,10 +87,6 @@ TCU_COLUMNS: tuple[str, ...] = (
     "tcu_cycle_overruns",
     "tcu_e2e_errors",
 )
-
-
-class BenchError(RuntimeError):
-    """A bench run could not be set up (message says why)."""
 
 
 # ---------------------------------------------------------------------------------------------

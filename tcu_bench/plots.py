@@ -55,12 +55,32 @@ def _on_coming(kpis: Mapping[str, Any] | None, trace: Mapping[str, Any]) -> int:
     return K.shaft_of_gear(int(to_gear)) if to_gear else 2
 
 
-def _phase_marks(ax, trace: Mapping[str, Any]) -> None:
+PHASE_LINE = dict(color="0.55", lw=0.8, ls=":", zorder=0)
+
+
+def _phase_marks(ax, trace: Mapping[str, Any], names: bool = False) -> None:
+    """Dotted vertical line at every ``shift_phase`` change (labelled "phase change" once, for the
+    legend); with ``names`` the new phase's name is written at the top of the axes."""
     phases = [str(p) for p in trace["shift_phase"]]
     t = np.asarray(trace["time_s"], dtype=float)
+    label = "shift-phase change"
     for i in range(1, len(phases)):
         if phases[i] != phases[i - 1]:
-            ax.axvline(t[i], color="0.75", lw=0.7, ls=":", zorder=0)
+            ax.axvline(t[i], label=label, **PHASE_LINE)
+            label = "_nolegend_"
+            if names:
+                ax.text(t[i], 1.0, " " + phases[i], transform=ax.get_xaxis_transform(), rotation=90,
+                        va="top", ha="left", fontsize=6, color="0.35")
+
+
+def _kpi_text(kpis: Mapping[str, Any]) -> str:
+    """KPIs for a title, each with the precision it deserves (``energy 4.37 kJ``)."""
+    def num(key: str, fmt: str, scale: float = 1.0) -> str:
+        v = kpis.get(key)
+        return "—" if v is None else format(float(v) * scale, fmt)
+
+    return (f"inertia phase {num('inertia_phase_s', '.3f')} s, peak jerk {num('peak_jerk_m_s3', '.1f')} m/s³, "
+            f"friction energy {num('friction_energy_j', '.2f', 1e-3)} kJ")
 
 
 def _fmt(v) -> str:
@@ -127,18 +147,16 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     f.set_ylabel("jerk [m/s³]")
     f.set_title("(f) vehicle jerk")
 
-    for ax in axes.flat:
-        _phase_marks(ax, {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]})
+    window = {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]}
+    for i, ax in enumerate(axes.flat):
+        _phase_marks(ax, window, names=i < 2)
         ax.grid(True, lw=0.3)
         ax.legend(fontsize=7, loc="best")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if kpis:
-        info = (
-            f"inertia {kpis.get('inertia_phase_s')} s, peak jerk {kpis.get('peak_jerk_m_s3')} m/s³, "
-            f"energy {kpis.get('friction_energy_j')} J"
-        )
-        title = f"{title}   {info}" if title else info
+        info = _kpi_text(kpis)
+        title = f"{title}\n{info}" if title else info
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()

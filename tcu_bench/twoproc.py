@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from .errors import BenchError
+
 DEFAULT_GROUP = "ff11::4843:5531"  # == hevcan.busfactory.DEFAULT_MULTICAST_GROUP
 TCU_READY_MARK = "tcu-service: running on"
 LOGGER_READY_MARK = "Connected to"
@@ -58,8 +60,8 @@ SENSOR_IDS = (0x0D0, 0x0F0)  # ESC_WheelSpeeds, TSS_Shafts → latency to the ne
 CMD_ID = 0x100
 
 
-class TwoProcError(RuntimeError):
-    pass
+class TwoProcError(BenchError):
+    """A two-process run could not be set up or did not produce its files."""
 
 
 # ----------------------------------------------------------------------------------- namespace

@@ -1,98 +1,41 @@
 """``tcu-service`` command line: ``run`` (the asyncio TCU on a CAN bus) and ``design`` (report).
 
-Exit codes: 0 success, 1 the bus failed while running, 2 bad usage or the bus could not be opened.
-Interface and channel may also come from python-can's configuration (``can.rc``,
-``CAN_INTERFACE``, ``CAN_CHANNEL``) when not given.
+One module per command in :mod:`tcu_service.subparsers`; exit codes as in every program of the
+project (:mod:`hevcan.cliutil`, shown in ``--help``). Importing this module is light (standard
+library only); the heavy imports happen inside the command, where Ctrl-C is one line.
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
-import os
 import sys
+from collections.abc import Sequence
 
-CONTROLLERS = ("hinf", "pd")
-TICKER_MODES = ("auto", "timerfd", "call_at", "hybrid")
-GC_MODES = ("freeze", "off", "on")
+from hevcan.cliutil import EXIT_CODES_EPILOG, run_main
+from hevcan.errors import BusOpenError
+from tcu_service.subparsers import design, run
 
-
-def _ff_error(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1) (0.3 = 30 % feed-forward error), got {value}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
+PROG = "tcu-service"
+#: the command modules, in ``--help`` order
+COMMANDS = (run, design)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tcu-service", description="HEV dry-DCT gear-shift TCU over CAN")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,design}")
-
-    run = sub.add_parser("run", help="run the TCU on a CAN bus (10 ms cycle)",
-                         description="Run the TCU on a CAN bus until SIGINT/SIGTERM (or --duration).")
-    run.add_argument("--interface", help="python-can interface: virtual | udp_multicast | socketcan | … "
-                                         "(default: python-can configuration / CAN_INTERFACE)")
-    run.add_argument("--channel", help="channel (virtual name, ff11:: multicast group, vcan0, …)")
-    run.add_argument("--controller", choices=CONTROLLERS, default="hinf", help="inertia-phase controller (default hinf)")
-    run.add_argument("--ff-error", type=_ff_error, default=0.0, metavar="F",
-                     help="feed-forward error, feed-forward scaled by 1 − F (default 0)")
-    run.add_argument("--log", metavar="FILE", help="CAN log of all frames (format by extension: .asc .blf .log .csv …)")
-    run.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
-    run.add_argument("--ticker", choices=TICKER_MODES, default="auto", help="10 ms timer back-end (default auto)")
-    run.add_argument("--rt-priority", type=int, metavar="N", choices=range(1, 100),
-                     help="run under SCHED_FIFO priority N (1..99; needs CAP_SYS_NICE) for tighter timing under load")
-    run.add_argument("--gc", choices=GC_MODES, default="freeze",
-                     help="garbage collector while running: freeze (default: start-up objects frozen), "
-                          "off (also disabled), on (stock)")
-    run.add_argument("--timing-log", metavar="FILE",
-                     help="write the TCU's own timestamps (deadline, wake-up, step, each send, GC pauses) "
-                          "as CSV on exit (timing analysis, tcu_bench.twoproc)")
-
-    design = sub.add_parser("design", help="H∞ loop-shaping design report",
-                            description="Inertia-phase H∞ loop-shaping design report (design.json, plot).")
-    try:
-        from tcu_service import design_report
-    except ImportError as exc:  # pragma: no cover - the design report is another module's job
-        design.set_defaults(_design_error=str(exc))
-    else:
-        design_report.add_arguments(design)
+    parser = argparse.ArgumentParser(prog=PROG, description="HEV dry-DCT gear-shift TCU over CAN",
+                                     epilog=EXIT_CODES_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS:
+        command.add_subparser(sub)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command == "design":
-        if getattr(args, "_design_error", None):
-            print(f"tcu-service design: unavailable: {args._design_error}", file=sys.stderr)
-            return 2
-        from tcu_service import design_report
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
 
-        return int(design_report.run(args))
-    if args.rt_priority is not None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
-        except (AttributeError, OSError) as exc:
-            print(f"tcu-service: error: cannot set SCHED_FIFO priority {args.rt_priority}: {exc}", file=sys.stderr)
-            return 2
-    from tcu_service.service import run_service
 
-    return asyncio.run(run_service(args.interface, args.channel, controller=args.controller,
-                                   ff_error=args.ff_error, log=args.log, duration_s=args.duration,
-                                   ticker_mode=args.ticker, timing_log=args.timing_log, gc_mode=args.gc))
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main(PROG, _main, argv, bus_errors=(BusOpenError,))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,47 +8,28 @@ Prints a short summary (γ_min, γ, ε, worst-corner spectral radius, crossover 
 writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``plant``/``W1``/``Ks``/
 ``controller`` as ``{A, B, C, D}`` nested lists, ``feedback``, the 81-corner stability report and the
 crossovers); ``--plot`` writes singular values of ``G``, ``G_s`` and the loop gain ``G K`` and the
-closed-loop step responses of both channels (matplotlib, Agg). Exit 0 on success, 2 on bad usage.
+closed-loop step responses of both channels (matplotlib, Agg). Exit codes: :mod:`hevcan.cliutil`.
 
-The lead wires :func:`add_arguments` / :func:`run` in as the ``design`` subcommand of the
-``tcu-service`` console script; :func:`main` is a standalone entry point.
+The ``design`` command of ``tcu-service`` (:mod:`tcu_service.subparsers.design`) checks the output
+paths and calls :func:`run`; :func:`main` is a standalone entry point.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
-import sys
 from typing import Any
 
 import control
 import numpy as np
 
+from hevcan.cliutil import UsageError, run_main
 from tcu_service.calibration import NOMINAL, Calibration
+from tcu_service.config import SHIFT_CHOICES, DesignConfig
 from tcu_service.control.design import InertiaDesign, crossover_frequencies, design_inertia_controller
+from tcu_service.subparsers.design import add_arguments, config_from_args, parse_shift
 
-__all__ = ["add_arguments", "run", "main", "design_to_json", "parse_shift"]
-
-SHIFT_CHOICES = ("1-2", "2-3", "3-4", "4-5", "5-6")
-
-
-def parse_shift(text: str) -> tuple[int, int]:
-    """``"1-2"`` → ``(1, 2)``; raises ``argparse.ArgumentTypeError`` for anything else."""
-    m = re.fullmatch(r"\s*([1-6])\s*-\s*([1-6])\s*", text or "")
-    if not m or int(m.group(2)) != int(m.group(1)) + 1:
-        raise argparse.ArgumentTypeError(
-            f"invalid shift {text!r}: expected an upshift n-(n+1), one of {', '.join(SHIFT_CHOICES)}")
-    return int(m.group(1)), int(m.group(2))
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``design`` options to ``parser``."""
-    parser.add_argument("--shift", type=parse_shift, default=(1, 2), metavar="N-M",
-                        help=f"upshift to design ({'|'.join(SHIFT_CHOICES)}; default 1-2)")
-    parser.add_argument("--json", dest="json_file", metavar="FILE", help="write design.json here")
-    parser.add_argument("--plot", dest="plot_file", metavar="FILE", help="write the design plot (PNG/PDF/SVG) here")
-    parser.add_argument("--ts", type=float, default=0.01, help=argparse.SUPPRESS)
+__all__ = ["SHIFT_CHOICES", "add_arguments", "run", "main", "design_to_json", "parse_shift"]
 
 
 def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
@@ -150,14 +131,13 @@ def _plot(design: InertiaDesign, path: str) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace, cal: Calibration = NOMINAL) -> int:
-    """Run the design report for parsed ``args``; returns the exit code."""
-    from_gear, to_gear = args.shift
+def run(config: DesignConfig, cal: Calibration = NOMINAL) -> int:
+    """Run the design report for ``config`` (output paths already checked); returns the exit code."""
+    from_gear, to_gear = config.from_gear, config.to_gear
     try:
-        design = design_inertia_controller(cal, from_gear, to_gear, float(getattr(args, "ts", 0.01)))
+        design = design_inertia_controller(cal, from_gear, to_gear, config.ts_s)
     except ValueError as exc:
-        print(f"tcu-service design: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"design {from_gear}-{to_gear} failed: {exc}") from None
     data = design_to_json(design)
     st = data["stability"]
     cr = data["crossovers_rad_s"]
@@ -169,13 +149,16 @@ def run(args: argparse.Namespace, cal: Calibration = NOMINAL) -> int:
           f"{st['worst_spectral_radius']:.4f}")
     print(f"  crossover: slip/motor loop {cr['slip']:.1f} rad/s, torque/clutch loop {cr['torque']:.1f} rad/s")
     print(f"  controller: {design.K.nstates} states, feedback '{design.feedback}' (u = K (r - y))")
-    if args.json_file:
-        with open(args.json_file, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1)
-        print(f"  wrote {args.json_file}")
-    if args.plot_file:
-        _plot(design, args.plot_file)
-        print(f"  wrote {args.plot_file}")
+    try:
+        if config.json_file:
+            with open(config.json_file, "w", encoding="utf-8") as fh:
+                json.dump(data, fh, indent=1)
+            print(f"  wrote {config.json_file}")
+        if config.plot_file:
+            _plot(design, config.plot_file)
+            print(f"  wrote {config.plot_file}")
+    except OSError as exc:
+        raise UsageError(f"cannot write the design report: {exc.strerror or exc}; choose another path") from None
     return 0
 
 
@@ -187,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help
         return int(exc.code or 0)
-    return run(args)
+    return run_main("tcu-service design", lambda _argv: run(config_from_args(args)), argv)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Asyncio shell of the TCU (``tcu-service run``): bus + clock around the pure :class:`TcuNode`.
 
 * The bus comes from :func:`hevcan.busfactory.open_bus`; a failure to open is one clear line
-  and exit code 2, never a hang.
+  and exit code 3 (:mod:`hevcan.cliutil`), never a hang.
 * Reception: one ``can.Notifier`` per bus, with ``loop=`` (``udp_multicast``/``socketcan`` use
   ``loop.add_reader``; ``virtual`` has no fileno, so python-can uses a thread). Frames reach
   ``node.on_message`` in the loop thread with a ``loop.time()``-relative receive time (for the
@@ -36,13 +36,15 @@ from typing import Callable, TextIO
 
 import can
 
+from hevcan.busfactory import BusOpenError, open_bus, resolve_bus_config
+from hevcan.cliutil import EXIT_BUS, EXIT_FAILED, EXIT_OK
 from tcu_service import carstate
-from hevcan.busfactory import BusOpenError, open_bus
+from tcu_service.config import ServiceConfig
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
 
 PERIOD_S = 0.010
-EXIT_OK, EXIT_FAILED, EXIT_BUS_OPEN = 0, 1, 2
+EXIT_BUS_OPEN = EXIT_BUS  # the project-wide code for "the CAN bus could not be opened"
 
 
 @dataclass
@@ -161,6 +163,14 @@ class TimingLog:
                 fh.write(f"{kind},{self._cycle[i]},{self._id[i]},{self._t[i]:.7f},{hexdata}\n")
 
 
+async def run_configured(config: ServiceConfig, **kwargs) -> int:
+    """:func:`run_service` for a frozen :class:`tcu_service.config.ServiceConfig` (the CLI's path)."""
+    return await run_service(config.interface, config.channel, controller=config.controller,
+                             ff_error=config.ff_error, log=config.log, duration_s=config.duration_s,
+                             ticker_mode=config.ticker_mode, timing_log=config.timing_log,
+                             gc_mode=config.gc_mode, **kwargs)
+
+
 def _sched_note() -> str:
     try:
         if os.sched_getscheduler(0) == os.SCHED_FIFO:
@@ -210,10 +220,14 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     stats = stats if stats is not None else ServiceStats()
     if bus is None:
         try:
+            cfg = resolve_bus_config(interface, channel)
             bus = open_bus(interface, channel)
         except BusOpenError as exc:
             print(f"tcu-service: error: {exc}", file=out)
             return EXIT_BUS_OPEN
+        where = f"{cfg['interface']} channel {cfg['channel']}"
+    else:
+        where = str(bus.channel_info)
     node = node or TcuNode(controller=controller, ff_error=ff_error)
     stop = stop_event or asyncio.Event()
     failure: list[str] = []
@@ -328,7 +342,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             gc.callbacks.append(tlog.gc_callback)
         ticker = Ticker(loop, PERIOD_S, on_tick, mode=ticker_mode)
         ticker.start()
-        print(f"tcu-service: running on {bus.channel_info} ({node.controller.mode.kind}, "
+        print(f"tcu-service: running on {where} ({node.controller.mode.kind}, "
               f"ff_error={node.controller.ff_error:g}, "
               f"ticker={ticker.mode}, gc={gc_mode}{_sched_note()})", file=out, flush=True)
         if ready is not None:
@@ -378,7 +392,9 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     lat = stats.lateness.summary()
     lat_text = (f"tick lateness p50 {lat['p50_ms']:.3f} p99 {lat['p99_ms']:.3f} max {lat['max_ms']:.3f} ms"
                 if lat.get("n") else "no ticks")
+    rx = node.supervisor.counters()
     print(f"tcu-service: stopped after {stats.cycles} cycles, {stats.overruns} overruns, "
-          f"{stats.send_errors} send errors, {stats.frames_sent} frames sent, {lat_text}; "
-          f"safe-state frames sent", file=out, flush=True)
+          f"{stats.send_errors} send errors, {stats.frames_sent} frames sent, {stats.rx_frames} received "
+          f"({rx.e2e_errors} E2E errors, {rx.format_errors} in another format than the DBC's ignored), "
+          f"{lat_text}; safe-state frames sent", file=out, flush=True)
     return EXIT_OK

@@ -15,6 +15,7 @@ import can
 
 from tcu_service.calibration import NOMINAL
 from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.messages import GEAR_TARGET_HOLD
 from tcu_service.types import InputValidity, TcuInputs
 
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
@@ -168,9 +169,11 @@ class DecodedTcu:
         elif name == "TCU_ClutchCmd":
             self.clutch1_target_mm = v["Clutch1PositionTarget"]
             self.clutch2_target_mm = v["Clutch2PositionTarget"]
-        elif name == "TCU_GearCmd":
-            self.shaft1_gear_target = int(v["Shaft1GearTarget"])
-            self.shaft2_gear_target = int(v["Shaft2GearTarget"])
+        elif name == "TCU_GearCmd":  # GEAR_TARGET_HOLD (7): no request, keep the present target
+            if int(v["Shaft1GearTarget"]) != GEAR_TARGET_HOLD:
+                self.shaft1_gear_target = int(v["Shaft1GearTarget"])
+            if int(v["Shaft2GearTarget"]) != GEAR_TARGET_HOLD:
+                self.shaft2_gear_target = int(v["Shaft2GearTarget"])
         elif name == "TCU_MotorTorqueReq":
             self.motor_torque_request_nm = v["MotorTorqueRequest"]
             self.torque_intervention = bool(v["TorqueInterventionActive"])

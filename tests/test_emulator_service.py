@@ -203,10 +203,10 @@ def test_cli_sigint_stops_cleanly_with_exit_0(tmp_path: Path) -> None:
         (["run", "-i", "virtual", "-c", "x", "--set", "plant.vehicle_mass=1"], 2, "plant.vehicle_mass_kg"),
         (["run", "-i", "virtual", "-c", "x", "--set", "plant.vehicle_mass_kg=abc"], 2, "expects float"),
         (["run", "-i", "virtual", "-c", "x", "--scenario", "nope"], 2, "packaged scenarios"),
-        (["run", "-i", "nosuchbus", "-c", "x", "--duration", "1"], 2, "unknown CAN interface"),
+        (["run", "-i", "nosuchbus", "-c", "x", "--duration", "1"], 3, "unknown CAN interface"),
         (["run", "--duration", "x"], 2, "invalid float"),
         ([], 2, "command is required"),
-        (["run", "-i", "socketcan", "-c", "nosuchcan0", "--duration", "1"], 1, "cannot open socketcan"),
+        (["run", "-i", "socketcan", "-c", "nosuchcan0", "--duration", "1"], 3, "cannot open socketcan"),
     ],
 )
 def test_cli_bad_input_or_bus_failure_is_one_clear_line(capsys, args, code, text) -> None:

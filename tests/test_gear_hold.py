@@ -14,7 +14,9 @@ def _status(g1: int, g2: int, t: float) -> MessageStatus:
 
 def test_hold_keeps_the_present_engagement_per_shaft() -> None:
     tss = Tss((1, 0))
-    engaged = lambda: (3, 2)  # noqa: E731 - what the synchronizers hold now
+    def engaged() -> tuple[int, int]:  # what the synchronizers hold now
+        return 3, 2
+
     assert tss.update(_status(GEAR_TARGET_HOLD, GEAR_TARGET_HOLD, 0.01), engaged, 0.01) == (3, 2)
     assert tss.update(_status(GEAR_TARGET_HOLD, 4, 0.02), engaged, 0.02) == (3, 4)
     assert tss.update(_status(1, 0, 0.03), engaged, 0.03) == (1, 0)

@@ -39,13 +39,13 @@ def test_bad_usage_exits_2(args, capsys):
     assert e.value.code == 2
 
 
-def test_bus_that_cannot_open_is_one_line_and_exit_2():
+def test_bus_that_cannot_open_is_one_line_and_exit_3():
     p = _run(["run", "--interface", "udp_multicast", "--channel", "239.0.0.1"])
-    assert p.returncode == 2
+    assert p.returncode == 3
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("tcu-service: error:") and "ff11" in lines[0]
     p = _run(["run", "--interface", "nosuchbus"])
-    assert p.returncode == 2 and "unknown CAN interface" in p.stderr
+    assert p.returncode == 3 and "unknown CAN interface" in p.stderr
 
 
 def test_duration_run_exits_0(tmp_path):

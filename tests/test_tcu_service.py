@@ -225,9 +225,9 @@ async def test_bus_failing_later_exits_1_with_message(codec, virtual_channel, no
 
 
 @pytest.mark.asyncio
-async def test_bus_that_cannot_open_returns_2(capsys):
+async def test_bus_that_cannot_open_returns_3(capsys):
     rc = await asyncio.wait_for(run_service("udp_multicast", "239.1.2.3", install_signal_handlers=False), 5.0)
-    assert rc == 2
+    assert rc == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "ff11" in err[0]
 
