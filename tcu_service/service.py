@@ -38,6 +38,7 @@ import can
 
 from hevcan.busfactory import BusOpenError, open_bus, resolve_bus_config
 from hevcan.cliutil import EXIT_BUS, EXIT_FAILED, EXIT_OK
+from hevcan.supervision import FrameVerdict
 from tcu_service import carstate
 from tcu_service.config import ServiceConfig
 from tcu_service.node import TcuNode
@@ -248,8 +249,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         stats.rx_frames += 1
         if tlog is not None:
             tlog.rx(msg)
-        node.on_message(msg, t_s)
-        if writer is not None:
+        verdict = node.on_message(msg, t_s)
+        if writer is not None and verdict is not FrameVerdict.ECHO:  # own frames are logged as sent
             writer.on_message_received(msg)
 
     def send_all(frames: list[can.Message], t_s: float) -> bool:
@@ -266,6 +267,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 tlog.mark("send", time.monotonic(), f.arbitration_id, f.data)
             if writer is not None:
                 f.timestamp = time.time()
+                f.is_rx = False
                 writer.on_message_received(f)
         node.report_send_ok()
         return True
@@ -359,6 +361,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 stats.frames_sent += 1
                 if writer is not None:
                     f.timestamp = time.time()
+                    f.is_rx = False
                     writer.on_message_received(f)
         except (can.CanError, OSError) as exc:
             if not failure:
