@@ -11,7 +11,6 @@ console script does before parsing its arguments — stays as light as the stand
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 _EXPORTS: dict[str, str] = {
     "DEFAULT_MULTICAST_GROUP": "hevcan.busfactory",
@@ -60,7 +59,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'hevcan' has no attribute {name!r}")

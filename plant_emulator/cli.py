@@ -9,20 +9,20 @@ project (:mod:`hevcan.cliutil`, shown in ``--help``). Importing this module is l
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
-from hevcan.cliutil import EXIT_CODES_EPILOG, UsageError, run_main
-from hevcan.errors import BusOpenError
-from plant_emulator.subparsers import run
-
 PROG = "plant-emulator"
-#: the command modules, in ``--help`` order
-COMMANDS = (run,)
+#: the command modules (in :mod:`plant_emulator.subparsers`), in ``--help`` order
+COMMANDS = ("run",)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    import argparse
+    import importlib
+
+    from hevcan.cliutil import EXIT_CODES_EPILOG
+
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Rest-bus simulation of the HEV dry-DCT car around a TCU (virtual HCU, EMS, MCU, ESC, CAS, TSS + driveline).",
@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
-        command.add_subparser(sub)
+        importlib.import_module(f"plant_emulator.subparsers.{command}").add_subparser(sub)
     return parser
 
 
@@ -38,12 +38,20 @@ def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
+        from hevcan.cliutil import UsageError
+
         parser.print_usage(sys.stderr)
         raise UsageError("a command is required (run)")
     return int(args.func(args))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:  # even these small imports sit inside the Ctrl-C handling
+        from hevcan.cliutil import run_main
+        from hevcan.errors import BusOpenError
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
     return run_main(PROG, _main, argv, bus_errors=(BusOpenError,))
 
 

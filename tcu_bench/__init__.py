@@ -9,7 +9,6 @@ does before it parses its arguments — stays as light as the standard library, 
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 _EXPORTS: dict[str, str] = {
     "RunConfig": "tcu_bench.harness",
@@ -30,7 +29,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

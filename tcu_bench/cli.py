@@ -20,36 +20,48 @@ project (:mod:`hevcan.cliutil`, shown in ``--help``).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
-from hevcan.cliutil import EXIT_CODES_EPILOG, EXIT_FAILED, EXIT_OK, EXIT_USAGE, run_main
-from hevcan.errors import BusOpenError
-
-from .subparsers import attack, compare, simulate
-from .subparsers.common import default_out, scenario_label  # noqa: F401  (public helpers)
-from .subparsers.compare import COMPARE_RUNS, compare_markdown  # noqa: F401
-from .subparsers.simulate import write_run_outputs  # noqa: F401
-
 PROG = "tcu-bench"
-#: the command modules, in ``--help`` order
-COMMANDS = (simulate, compare, attack)
+#: the command modules (in :mod:`tcu_bench.subparsers`), in ``--help`` order
+COMMANDS = ("simulate", "compare", "attack")
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2  # as in hevcan.cliutil
 
-__all__ = ["COMMANDS", "EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]  # and SUMMARY_KEYS (lazy)
+__all__ = ["COMMANDS", "EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]  # + the lazy names below
 
-def __getattr__(name: str):
+#: helpers kept importable from here, loaded on first use (``tcu_bench.cli`` itself stays light)
+_LAZY = {
+    "default_out": "tcu_bench.subparsers.common",
+    "scenario_label": "tcu_bench.subparsers.common",
+    "COMPARE_RUNS": "tcu_bench.subparsers.compare",
+    "compare_markdown": "tcu_bench.subparsers.compare",
+    "write_run_outputs": "tcu_bench.subparsers.simulate",
+}
+
+
+def __getattr__(name: str) -> object:
+    import importlib
+
     if name == "SUMMARY_KEYS":  # needs tcu_bench.kpis (numpy): computed on first use
         from . import kpis as K
 
-        value = K.KPI_KEYS + ("torque_rms_error_second_half_nm", "torque_rms_error_second_half_pct",
-                              "pre_shift_output_torque_nm")
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'tcu_bench.cli' has no attribute {name!r}")
+        value: object = K.KPI_KEYS + ("torque_rms_error_second_half_nm", "torque_rms_error_second_half_pct",
+                                      "pre_shift_output_torque_nm")
+    elif name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+    else:
+        raise AttributeError(f"module 'tcu_bench.cli' has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    import argparse
+    import importlib
+
+    from hevcan.cliutil import EXIT_CODES_EPILOG
+
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Closed-loop bench: plant emulator + TCU on a virtual CAN bus, in deterministic "
@@ -59,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for command in COMMANDS:
-        command.add_subparser(sub)
+        importlib.import_module(f"tcu_bench.subparsers.{command}").add_subparser(sub)
     return parser
 
 
@@ -75,6 +87,7 @@ def _main(argv: Sequence[str] | None) -> int:
         raise
     except Exception as exc:  # a run failed: one line, exit 1 (CliError keeps its code)
         from hevcan.cliutil import CliError
+        from hevcan.errors import BusOpenError
 
         if isinstance(exc, (CliError, BusOpenError)):
             raise
@@ -82,6 +95,12 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:  # even these small imports sit inside the Ctrl-C handling
+        from hevcan.cliutil import run_main
+        from hevcan.errors import BusOpenError
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
     return run_main(PROG, _main, argv, bus_errors=(BusOpenError,))
 
 

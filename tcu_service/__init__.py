@@ -9,7 +9,6 @@ does before it parses its arguments — stays as light as the standard library, 
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 _EXPORTS: dict[str, str] = {
     "TcuNode": "tcu_service.node",
@@ -28,10 +27,10 @@ _EXPORTS: dict[str, str] = {
 }
 
 __all__ = [
+    "NOMINAL",
     "Calibration",
     "ConfigError",
     "DesignConfig",
-    "NOMINAL",
     "ServiceConfig",
     "ShiftPhase",
     "TcuController",
@@ -44,7 +43,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -7,25 +7,25 @@ library only); the heavy imports happen inside the command, where Ctrl-C is one 
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
-from hevcan.cliutil import EXIT_CODES_EPILOG, run_main
-from hevcan.errors import BusOpenError
-from tcu_service.subparsers import design, run
-
 PROG = "tcu-service"
-#: the command modules, in ``--help`` order
-COMMANDS = (run, design)
+#: the command modules (in :mod:`tcu_service.subparsers`), in ``--help`` order
+COMMANDS = ("run", "design")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser():
+    import argparse
+    import importlib
+
+    from hevcan.cliutil import EXIT_CODES_EPILOG
+
     parser = argparse.ArgumentParser(prog=PROG, description="HEV dry-DCT gear-shift TCU over CAN",
                                      epilog=EXIT_CODES_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
-        command.add_subparser(sub)
+        importlib.import_module(f"tcu_service.subparsers.{command}").add_subparser(sub)
     return parser
 
 
@@ -35,6 +35,12 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:  # even these small imports sit inside the Ctrl-C handling
+        from hevcan.cliutil import run_main
+        from hevcan.errors import BusOpenError
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
     return run_main(PROG, _main, argv, bus_errors=(BusOpenError,))
 
 
