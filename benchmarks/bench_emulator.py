@@ -5,7 +5,7 @@
 Reports the real-time factor (simulated s / wall s) and µs per 10 ms of simulated time (one TCU
 cycle = 10 plant steps + 7 encoded frames + 5 received TCU frames), plus a breakdown measured
 in isolation: plant physics step, sensor model, E2E encoding (cantools + CRC), RX supervision.
-Target (issue 3): ≥ 200× real time on one core. Not a timed test.
+Target: ≥ 200× real time on one core. Not a timed test.
 """
 
 from __future__ import annotations

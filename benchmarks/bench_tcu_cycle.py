@@ -1,4 +1,4 @@
-"""TCU cycle benchmark (issue 5 "Performance"): per-cycle compute and 10 ms tick lateness.
+"""TCU cycle benchmark: per-cycle compute and 10 ms tick lateness.
 
 1. **Compute**: the plant emulator (``upshift_1_2``, repeated) produces realistic frames in
    lockstep; per TCU cycle the timed section is: deliver the cycle's received frames to
@@ -18,7 +18,7 @@ Usage::
                                          [--ticker auto|timerfd|call_at|hybrid] [--compute-cycles N]
                                          [--skip-compute] [--json FILE]
 
-Measured figures and the method are in the TCU report (issue 5 note).
+Measured figures and the method: docs/TWO_PROCESS.md and docs/RESULTS.md.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ after the shift, so the car settles at ≈ 38 km/h instead of accelerating for 1
 Figures, from the logger's kernel receive timestamps over the time both programs run:
 
 * period of each TCU message (5 IDs): mean, p99 and max of |period − 10 ms|
-  (issue 7 targets: p99 ≤ 1 ms, max ≤ 3 ms);
+  (targets: p99 ≤ 1 ms, max ≤ 3 ms);
 * frames lost: frames the sender sent (TCU: 5 per cycle + the 5 safe-state frames, from its exit
   line; emulator: ``frames_sent`` of its KPI line) minus frames the logger received (target 0);
 * sensor-frame-to-command latency: from each ESC_WheelSpeeds / TSS_Shafts frame to the next

@@ -5,7 +5,7 @@ configuration (``can.rc`` / ``~/.canrc``, ``CAN_INTERFACE`` / ``CAN_CHANNEL``), 
 ``python -m can.logger`` resolves them.
 
 ``udp_multicast`` defaults to an *interface-local* IPv6 group (``ff11::…``), so nothing leaves the
-host: python-can's own default group is site-local and its IPv4 group is not loopback (DESIGN §5).
+host: python-can's own default group is site-local and its IPv4 group is not loopback (docs/DESIGN.md §5).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ lengths, scales, ranges, cycle times and E2E DataIDLists. This module knows *no*
 except the two E2E header signals ``CHECKSUM`` (bits 0|8) and ``COUNTER`` (bits 8|4) that every
 protected message carries (opendbc / VW MQB ``Getriebe_11`` layout).
 
-E2E Profile 22 on classic CAN is the Profile 2 algorithm (DESIGN §4.1): CRC8H2F (poly 0x2F,
+E2E Profile 22 on classic CAN is the Profile 2 algorithm (docs/DESIGN.md §4.1): CRC8H2F (poly 0x2F,
 init/xor 0xFF) over bytes 1..7 followed by ``DataIDList[counter]``. The CRC itself comes from
 the ``autosar-e2e`` package (C implementation); the counter handling and the receive state
 machine are ours (``hevcan.supervision``).

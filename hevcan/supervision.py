@@ -12,7 +12,7 @@ Per frame (``on_frame``):
   reaches the E2E state machine (an FD copy of a sensor frame would otherwise look REPEATED);
 * unknown IDs are ignored and counted;
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
-  frame we sent recently (``udp_multicast`` loops our own datagrams back, DESIGN §5);
+  frame we sent recently (``udp_multicast`` loops our own datagrams back, docs/DESIGN.md §5);
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
   last CRC-valid counter (MaxDeltaCounter = 1): 1 → OK, 0 → REPEATED, >1 → WRONGSEQUENCE;
 * every decoded signal is range-checked against the DBC (cantools checks ranges only on encode).
@@ -21,7 +21,7 @@ Only OK frames publish values (with their receive time ``rx_time_s``); any other
 the last valid values untouched. Separately, ``good_time_s`` is the receive time of the last
 *good* frame: one that passed the length, CRC and range checks and whose counter moved (OK or
 WRONGSEQUENCE; not REPEATED, i.e. not a frozen counter). The TCU's 100 ms SAFE_STATE clock runs
-from it (``MessageStatus.invalid_for_s``, DESIGN §4.2 as decided for issue 8): a swapped pair or
+from it (``MessageStatus.invalid_for_s``, docs/DESIGN.md §4.2): a swapped pair or
 a lost frame makes the state machine INVALID for ≈ 50 ms, but frames that keep arriving intact
 keep that clock from running; silence, CRC / length / range errors and a frozen counter do not
 refresh it.
@@ -29,7 +29,7 @@ refresh it.
 Per message, the AUTOSAR E2E_SM (window 5; MinOk/MaxErr Init 2/1, Valid 3/1, Invalid 5/0) is fed
 one status per received frame and one NONEWDATA per supervision cycle (``tick``) in which no
 frame arrived. At 10 ms that gives INVALID on the 3rd consecutive missing or repeated frame
-and after 2 errors in 5, and VALID again after 5 clean frames (DESIGN §4.1).
+and after 2 errors in 5, and VALID again after 5 clean frames (docs/DESIGN.md §4.1).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class SmState(Enum):
 
 @dataclass(frozen=True)
 class E2ESmConfig:
-    """AUTOSAR E2E_SM configuration (DESIGN §4.1)."""
+    """AUTOSAR E2E_SM configuration (docs/DESIGN.md §4.1)."""
 
     window_size: int = 5
     min_ok_init: int = 2
@@ -181,7 +181,7 @@ class MessageStatus:
         *Good* = passed the length, CRC and range checks and its counter is not REPEATED (a
         WRONGSEQUENCE frame after a loss or a swap is good; its values are still not published).
         Measured from the last good frame, neither from the VALID→INVALID transition nor from
-        the last VALID instant, so the TCU's 100 ms rule (DESIGN §4.2) fires 100 ms after the
+        the last VALID instant, so the TCU's 100 ms rule (docs/DESIGN.md §4.2) fires 100 ms after the
         message stopped delivering intact frames — not while intact frames keep arriving but the
         E2E_SM is still collecting its MinOkInvalid = 5 clean ones after a swap."""
         if self.valid:

@@ -1,4 +1,4 @@
-"""Attack and bus-error fault kinds (issue 8), registered into :data:`plant_emulator.faults.FAULT_KINDS`.
+"""Attack and bus-error fault kinds, registered into :data:`plant_emulator.faults.FAULT_KINDS`.
 
 Imported at the end of :mod:`plant_emulator.faults`, so every kind below is usable from scenario
 ``[[faults]]`` tables, ``--set``-free tests and ``tcu-bench attack`` alike. They act at the bus

@@ -1,4 +1,4 @@
-"""Driveline model of the parallel-hybrid dry-DCT car (DESIGN §2.1). Pure: no clock, no bus.
+"""Driveline model of the parallel-hybrid dry-DCT car (docs/DESIGN.md §2.1). Pure: no clock, no bus.
 
 Bodies (nodes) and couplings::
 
@@ -11,8 +11,8 @@ A locked clutch and an engaged gear are rigid constraints; rigidly connected nod
 *cluster* with one speed coordinate (node speed = ratio × cluster speed; the cluster holding O
 uses ω_o). Each cluster's inertia is ``Σ J_n r_n²`` and its torque ``Σ r_n T_n`` (so with both
 gears engaged and both clutches slipping the output cluster has
-``J_t = J_o + J_s (i_1² + i_2²)``, DESIGN §2.2's J_t plus the small output inertia J_o).
-The control model of DESIGN §2.2 — re-derived from §2.1, not the seed's eq. 1, whose entries mix
+``J_t = J_o + J_s (i_1² + i_2²)``, docs/DESIGN.md §2.2's J_t plus the small output inertia J_o).
+The control model of docs/DESIGN.md §2.2 — re-derived from §2.1, not the seed's eq. 1, whose entries mix
 two referrals of J_a2,eq — is this model linearised in the inertia phase (checked in
 ``tests/test_plant_physics.py``).
 

@@ -1,4 +1,4 @@
-"""Virtual ECUs of the rest-bus simulation: HCU, EMS, MCU, ESC, CAS, TSS (DESIGN §4, §4.2).
+"""Virtual ECUs of the rest-bus simulation: HCU, EMS, MCU, ESC, CAS, TSS (docs/DESIGN.md §4, §4.2).
 
 Pure and clock-free (time is an argument). They turn the scenario and the TCU's commands (as
 validated by :class:`hevcan.supervision.RxSupervisor`) into plant inputs, with their own
@@ -25,7 +25,7 @@ from hevcan.supervision import MessageStatus
 from . import plantcan
 from .scenario import Scenario
 
-COMMAND_TIMEOUT_S = 0.100  # DESIGN §4.2: fallback when valid commands stop for 100 ms
+COMMAND_TIMEOUT_S = 0.100  # docs/DESIGN.md §4.2: fallback when valid commands stop for 100 ms
 
 
 class CommandGuard:

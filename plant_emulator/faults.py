@@ -512,4 +512,4 @@ def describe_kinds() -> str:
     return "\n".join(lines)
 
 
-from . import attacks as _attacks  # noqa: E402,F401 - registers the attack / bus-error kinds (issue 8)
+from . import attacks as _attacks  # noqa: E402,F401 - registers the attack / bus-error kinds

@@ -1,4 +1,4 @@
-"""True plant parameters of the emulated hybrid dry-DCT driveline (DESIGN §2.1, §2.3).
+"""True plant parameters of the emulated hybrid dry-DCT driveline (docs/DESIGN.md §2.1, §2.3).
 
 These are the *true* values of the emulated car. The TCU keeps its own nominal calibration
 (``tcu_service.calibration``) and never sees these; ``--set plant.<name>=VALUE`` changes a field
@@ -21,7 +21,7 @@ GEAR_COUNT = 6
 
 @dataclass(frozen=True)
 class PlantParams:
-    """True parameters of the plant. Defaults are the DESIGN §2.3 nominal car."""
+    """True parameters of the plant. Defaults are the docs/DESIGN.md §2.3 nominal car."""
 
     # --- integration -------------------------------------------------------------------------
     dt_s: float = 0.001  # one Plant.step advances exactly this much

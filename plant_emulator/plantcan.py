@@ -1,4 +1,4 @@
-"""The plant side's only module that names DBC signals (DESIGN §1.2, docs/ARCHITECTURE.md).
+"""The plant side's only module that names DBC signals (docs/DESIGN.md §1.2, docs/ARCHITECTURE.md).
 
 TX: one ``create_<message>()`` per message the emulated ECUs send. Each returns the physical
 signal values of one frame (a ``dict`` for :meth:`hevcan.codec.CanCodec.encode`), saturated
@@ -168,7 +168,7 @@ _SHIFT_PHASES = ("FIXED_GEAR", "PRESELECT", "TORQUE_PHASE", "INERTIA_PHASE", "LO
 
 
 def shift_phase_names(codec: CanCodec) -> dict[int, str]:
-    """The ``ShiftPhase`` value table from the DBC (falls back to DESIGN §4's list)."""
+    """The ``ShiftPhase`` value table from the DBC (falls back to docs/DESIGN.md §4's list)."""
     try:
         signal = codec.db.get_message_by_name(TCU_STATUS).get_signal_by_name("ShiftPhase")
         if signal.choices:

@@ -1,4 +1,4 @@
-"""Sensor models: truth → readings in CAN units, quantised at the DBC resolution (DESIGN §4).
+"""Sensor models: truth → readings in CAN units, quantised at the DBC resolution (docs/DESIGN.md §4).
 
 Optional seeded Gaussian noise (std in CAN units, from :class:`PlantParams`) and fault hooks:
 ``stuck`` (reading frozen at a value, or at the current reading when ``value`` is ``None``) and

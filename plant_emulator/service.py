@@ -1,4 +1,4 @@
-"""Real-time asyncio shell around :class:`plant_emulator.emulator.Emulator` (DESIGN §5).
+"""Real-time asyncio shell around :class:`plant_emulator.emulator.Emulator` (docs/DESIGN.md §5).
 
 Thin: the only code on the plant side that touches a bus or a clock. A python-can ``Notifier``
 (bound to the running loop) feeds an ``AsyncBufferedReader``; an absolute-deadline 1 ms ticker
@@ -14,7 +14,7 @@ until the TCU's command frames are VALID; after ``wait_tcu_s`` without them the 
 ``stopped_by="no_tcu"``. At the end :meth:`EmulatorResult.problems` says whether the scenario's
 events completed (target gear reached, no SAFE_STATE, TCU not lost, TCU seen at all).
 
-``trace_row`` / ``TRACE_COLUMNS`` build the DESIGN §6.3 trace rows (plant truth + the commands
+``trace_row`` / ``TRACE_COLUMNS`` build the docs/DESIGN.md §6.3 trace rows (plant truth + the commands
 received); the lockstep bench reuses them.
 """
 
@@ -38,7 +38,7 @@ from .scenario import Scenario
 
 STEP_S = 0.001
 
-#: DESIGN §6.3 columns the plant side knows (names exactly as §6.3), then extras.
+#: docs/DESIGN.md §6.3 columns the plant side knows (names exactly as §6.3), then extras.
 TRACE_COLUMNS: tuple[str, ...] = (
     "time_s", "shift_phase", "gear", "engine_speed_rad_s", "input_shaft1_speed_rad_s",
     "input_shaft2_speed_rad_s", "wheel_speed_rad_s", "vehicle_speed_m_s", "vehicle_accel_m_s2",
@@ -46,7 +46,7 @@ TRACE_COLUMNS: tuple[str, ...] = (
     "clutch1_position_mm", "clutch2_position_mm", "slip1_rad_s", "slip2_rad_s", "output_torque_nm",
     "slip_ref_rad_s", "output_torque_ref_nm", "output_torque_est_nm", "motor_torque_cmd_nm",
     "clutch1_position_cmd_mm", "clutch2_position_cmd_mm",
-    # extras (more columns may follow, DESIGN §6.3)
+    # extras (more columns may follow, docs/DESIGN.md §6.3)
     "shaft1_gear", "shaft2_gear", "clutch1_locked", "clutch2_locked", "clutch_energy_j",
     "clutch1_temp_c", "clutch2_temp_c", "torque_intervention_active", "shaft1_gear_target",
     "shaft2_gear_target", "tcu_current_gear", "hcu_target_gear", "driver_torque_demand_nm",
@@ -63,7 +63,7 @@ _TRUTH_COLUMNS = (
 
 
 def trace_row(emulator: Emulator) -> dict[str, Any]:
-    """One DESIGN §6.3 trace row of the emulator's current state (SI; NaN where not received)."""
+    """One docs/DESIGN.md §6.3 trace row of the emulator's current state (SI; NaN where not received)."""
     tr = emulator.truth
     cmd = emulator.last_commands
     row: dict[str, Any] = {"time_s": round(tr.time_s, 6), "shift_phase": cmd.shift_phase,

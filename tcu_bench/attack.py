@@ -1,4 +1,4 @@
-"""``tcu-bench attack``: fault and attack cases against the TCU in lockstep simulated time (issue 8).
+"""``tcu-bench attack``: fault and attack cases against the TCU in lockstep simulated time.
 
 Each :class:`AttackCase` is a scenario (default ``upshift_1_2``) plus a fault schedule from the
 vocabulary of :mod:`plant_emulator.faults` / :mod:`plant_emulator.attacks`, an expected reaction

@@ -40,7 +40,7 @@ PLANT_DT_S = 0.001
 TCU_PERIOD_MS = 10
 LOG_FORMATS = ("blf", "asc", "log", "mf4")
 
-#: DESIGN §6.3 columns, in contract order.
+#: docs/DESIGN.md §6.3 columns, in contract order.
 CONTRACT_COLUMNS: tuple[str, ...] = (
     "time_s",
     "shift_phase",

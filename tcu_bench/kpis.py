@@ -1,4 +1,4 @@
-"""Shift-quality KPIs (DESIGN §6.2) computed from a 1 ms trace (DESIGN §6.3).
+"""Shift-quality KPIs (docs/DESIGN.md §6.2) computed from a 1 ms trace (docs/DESIGN.md §6.3).
 
 Everything here is a pure function of the trace columns (plant truth plus the TCU-side columns
 held between its 10 ms cycles) and a few facts about the run (scenario, controller, gears), so a
@@ -122,7 +122,7 @@ PHASE_SAFE = "SAFE_STATE"
 #: TCU_Status — is not)
 SHIFT_PHASES = ("PRESELECT", PHASE_TORQUE, PHASE_INERTIA, PHASE_LOCKUP)
 
-#: Every key of DESIGN §6.2, in contract order.
+#: Every key of docs/DESIGN.md §6.2, in contract order.
 KPI_KEYS: tuple[str, ...] = (
     "scenario",
     "controller",
@@ -301,7 +301,7 @@ def first_hold_below(t: np.ndarray, x: np.ndarray, level: float, hold_s: float, 
 
 
 def shaft_of_gear(gear: int) -> int:
-    """Odd gears on shaft 1, even gears on shaft 2 (DESIGN §2.3)."""
+    """Odd gears on shaft 1, even gears on shaft 2 (docs/DESIGN.md §2.3)."""
     return 1 if gear % 2 == 1 else 2
 
 
@@ -328,7 +328,7 @@ def compute_kpis(
     sim_time_s: float | None = None,
     wall_time_s: float | None = None,
 ) -> dict[str, Any]:
-    """All DESIGN §6.2 KPIs (contract keys first, then :data:`EXTRA_KPI_KEYS`)."""
+    """All docs/DESIGN.md §6.2 KPIs (contract keys first, then :data:`EXTRA_KPI_KEYS`)."""
     t = _col(trace, "time_s")
     phases = _phases(trace)
     n = len(t)

@@ -1,4 +1,4 @@
-"""Private network namespaces for multi-process ``udp_multicast`` runs (DESIGN §5 recipe).
+"""Private network namespaces for multi-process ``udp_multicast`` runs (docs/DESIGN.md §5 recipe).
 
 Processes that talk over ``udp_multicast`` in tests and benchmarks run inside a network namespace
 made for them, so no datagram can reach a real link: ``unshare -n`` (needs root or user

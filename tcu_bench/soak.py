@@ -17,7 +17,7 @@ direction is not impaired). The two programs run through :mod:`tcu_bench.twoproc
 private network namespace (``--netns``, :func:`tcu_bench.netns.netns_command`), with
 ``python -m can.logger`` as a third, passive process.
 
-Reported (``OUT/soak.json``; :func:`failures` lists what violates the issue-8 criteria):
+Reported (``OUT/soak.json``; :func:`failures` lists what violates the soak criteria (docs/SAFETY.md)):
 
 * false SAFE_STATEs: ``TCU_Status.ShiftPhase`` = SAFE_STATE on the bus before the emulator ended;
 * FaultRxTimeout episodes (expected: two consecutive losses or a swap invalidate a message for
@@ -29,7 +29,7 @@ Reported (``OUT/soak.json``; :func:`failures` lists what violates the issue-8 cr
   ran − frames the emulator received (must be 0 up to one cycle at each end); the largest
   ``E2EErrorCount`` the TCU reported (loss and reordering corrupt nothing: must be 0);
 * RSS of the TCU and emulator processes sampled every ``--rss-every`` s: growth from the first
-  10 % to the last 10 % of the run (the issue asks < 5 %);
+  10 % to the last 10 % of the run (criterion: < 5 %);
 * the TCU's tick lateness and overruns (its stop line) and the bus timing from the logger.
 
 ``--lockstep`` runs the same scenario in simulated time in this process instead (fast, exact
@@ -363,7 +363,7 @@ def analyse(s: dict, a: argparse.Namespace, rss: dict, wall_s: float, rc: int | 
 
 
 def failures(res: dict) -> list[str]:
-    """What in a two-process soak result violates the issue-8 criteria (empty: pass)."""
+    """What in a two-process soak result violates the soak criteria (docs/SAFETY.md) (empty: pass)."""
     if "skipped" in res:
         return []
     if res.get("error"):
@@ -464,8 +464,8 @@ def supervision_model(hours: float, loss: float, reorder: float, *, clock: str =
     ``loss`` / ``reorder`` (swap with the next frame); the TCU is "restarted" (fresh supervisor)
     after each trip. ``clock``: what the 100 ms rule measures from — ``good_frame`` (the TCU's,
     ``carstate.validity`` = ``MessageStatus.invalid_for_s``), ``last_ok_frame`` (``rx_time_s``) or
-    ``last_valid`` (the earlier of the last OK frame and the last VALID instant: the rule before
-    issue 8's decision)."""
+    ``last_valid`` (the earlier of the last OK frame and the last VALID instant: an alternative
+    rule, for comparison)."""
     import random
 
     from tcu_service import carstate

@@ -1,4 +1,4 @@
-"""Run ``tcu-service run`` and ``plant-emulator run`` as two processes on one bus (issue 7).
+"""Run ``tcu-service run`` and ``plant-emulator run`` as two processes on one bus.
 
 ``python -m tcu_bench.twoproc --out DIR [--duration S] [--logger] ...`` starts the two programs
 (and optionally ``python -m can.logger`` as a third, watching process, and CPU-bound load
@@ -9,7 +9,7 @@ emulator's one-line KPI summary, the KPIs recomputed from the emulator's trace
 from the logger's file.
 
 ``udp_multicast`` runs must happen inside a private network namespace so no datagram can reach
-a real link (DESIGN §5): the runner refuses to start them in the host's namespace; either run it
+a real link (docs/DESIGN.md §5): the runner refuses to start them in the host's namespace; either run it
 through :func:`tcu_bench.netns.netns_command` or pass ``--netns`` to have it re-execute itself
 inside a fresh namespace. Only interface-local IPv6 groups (``ff11::…``) are accepted.
 
@@ -51,7 +51,7 @@ DEFAULT_GROUP = "ff11::4843:5531"  # == hevcan.busfactory.DEFAULT_MULTICAST_GROU
 TCU_READY_MARK = "tcu-service: running on"
 LOGGER_READY_MARK = "Connected to"
 TCU_PERIOD_S = 0.010
-#: TCU transmit messages (ID → name), DESIGN §4.
+#: TCU transmit messages (ID → name), docs/DESIGN.md §4.
 TCU_IDS = {0x100: "TCU_MotorTorqueReq", 0x110: "TCU_ClutchCmd", 0x120: "TCU_GearCmd",
            0x130: "TCU_Status", 0x140: "TCU_ControlDebug"}
 PLANT_IDS = {0x0A0: "HCU_Request", 0x0B0: "EMS_Engine", 0x0C0: "MCU_Motor", 0x0D0: "ESC_WheelSpeeds",

@@ -1,6 +1,6 @@
 """TCU calibration: the nominal driveline parameters the controller is designed for.
 
-These are the TCU's *beliefs* about the car (DESIGN §2.3). The plant emulator keeps its own
+These are the TCU's *beliefs* about the car (docs/DESIGN.md §2.3). The plant emulator keeps its own
 true parameters (``plant_emulator.params``); ``--set plant.*`` changes only those, which is how
 robustness is tested. The TCU never imports plant code.
 
@@ -44,7 +44,7 @@ class ClutchMapCalibration:
 
 @dataclass(frozen=True)
 class Calibration:
-    """Nominal parameters of the Ioniq-HEV-like 6-speed dry DCT (DESIGN §2.3)."""
+    """Nominal parameters of the Ioniq-HEV-like 6-speed dry DCT (docs/DESIGN.md §2.3)."""
 
     gear_ratios: tuple[float, ...] = (3.867, 2.217, 1.371, 0.930, 0.956, 0.767)
     final_drives: tuple[float, ...] = (4.188, 4.188, 4.188, 4.188, 3.045, 3.045)

@@ -1,4 +1,4 @@
-"""The TCU's only module that names RX signals (DESIGN §1.2): supervisor snapshot → ``TcuInputs``.
+"""The TCU's only module that names RX signals (docs/DESIGN.md §1.2): supervisor snapshot → ``TcuInputs``.
 
 Converts CAN units to SI (rpm → rad/s, km/h → m/s and wheel rad/s, ms → s; the four wheel
 speeds individually and their mean) and attaches the per-message validity computed from the
@@ -22,7 +22,7 @@ ESC_WHEEL_SPEEDS = "ESC_WheelSpeeds"
 CAS_CLUTCH = "CAS_Clutch"
 TSS_SHAFTS = "TSS_Shafts"
 
-#: Messages the TCU consumes; all of them are required inputs (DESIGN §4.2).
+#: Messages the TCU consumes; all of them are required inputs (docs/DESIGN.md §4.2).
 RX_MESSAGES: tuple[str, ...] = (HCU_REQUEST, EMS_ENGINE, MCU_MOTOR, ESC_WHEEL_SPEEDS, CAS_CLUTCH, TSS_SHAFTS)
 
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
@@ -39,7 +39,7 @@ def validity(status: MessageStatus, t_s: float, last_error_s: float | None) -> I
 
     ``stale_s`` is :meth:`MessageStatus.invalid_for_s`: the time since the last *good* frame of
     the message (length, CRC and range passed, counter not REPEATED), which is the clock of the
-    100 ms SAFE_STATE rule (DESIGN §4.2 as decided for issue 8). A message that is INVALID only
+    100 ms SAFE_STATE rule (docs/DESIGN.md §4.2). A message that is INVALID only
     because its E2E_SM is still collecting clean frames after a swap or a loss keeps receiving
     good frames, so its clock stays below one cycle; silence, CRC / length / range errors and a
     frozen counter do not refresh it. ``valid`` stays False until the E2E_SM is VALID again

@@ -1,4 +1,4 @@
-"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (DESIGN §1.2, §3.3, §4.2).
+"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (docs/DESIGN.md §1.2, §3.3, §4.2).
 
 Composes the reaction ladder (:mod:`tcu_service.reactions`), the shift sequencer
 (:mod:`tcu_service.sequencer`), the output-torque observer, the inertia-phase controller

@@ -3,7 +3,7 @@
 It only sees the controller's :class:`TcuOutputs` and the input snapshot, keeps its own tiny state
 (the previous motor request, for the slew limit) and enforces:
 
-1. **SAFE_STATE outputs** (DESIGN §4.2): both clutch targets 0 mm (dry DCT clutches are normally
+1. **SAFE_STATE outputs** (docs/DESIGN.md §4.2): both clutch targets 0 mm (dry DCT clutches are normally
    open), torque intervention off (request 0), synchronizers held where TSS reports them.
 2. **Motor torque**: request within ``±min(MotorTorqueLimit, calibrated motor maximum)`` and
    slew-limited to ``motor_slew_nm_s`` while the intervention is active; an intervention starts
@@ -88,7 +88,7 @@ class OutputGuard:
         return max(0.0, min(inputs.motor_torque_limit_nm, self.cal.motor_torque_max_nm))
 
     def safe_outputs(self, out: TcuOutputs, inputs: TcuInputs) -> TcuOutputs:
-        """DESIGN §4.2 SAFE_STATE: clutches open, intervention off, gears held."""
+        """docs/DESIGN.md §4.2 SAFE_STATE: clutches open, intervention off, gears held."""
         self._prev_request = None
         return replace(out, phase=ShiftPhase.SAFE_STATE, motor_torque_request_nm=0.0, torque_intervention=False,
                        gear_command_known=inputs.shafts_validity.ever_valid,

@@ -1,10 +1,10 @@
-"""Detection beyond E2E (issue 8): inter-arrival, plausibility and actuator monitors.
+"""Detection beyond E2E: inter-arrival, plausibility and actuator monitors.
 
 Pure and clock-free like :mod:`hevcan.supervision`: every entry point takes the time (or
 the cycle's values) as arguments; nothing here imports python-can, asyncio or a clock. Each
 monitor keeps a tiny state, a :class:`Debounce`, and returns a :class:`MonitorResult` (fault flag
 + the raw per-cycle check) that the reaction ladder maps to a ``TCU_Status`` bit
-(DESIGN §4.2):
+(docs/DESIGN.md §4.2):
 
 =====================================  ====================================  =================
 monitor                                checks                                status bit
@@ -37,11 +37,11 @@ from typing import Iterable, Sequence
 # ----------------------------------------------------------------------------------------------
 # thresholds (physical justification in the comments)
 # ----------------------------------------------------------------------------------------------
-#: Nominal cycle of every RX message (DESIGN §4: all 10 ms, GenMsgCycleTime).
+#: Nominal cycle of every RX message (docs/DESIGN.md §4: all 10 ms, GenMsgCycleTime).
 CYCLE_S = 0.010
 #: An interval shorter than this fraction of the cycle is "short". A copy injected between two
 #: genuine frames halves the interval (≤ 0.5 T on one side); a replayed or flooded stream gives
-#: intervals near 0. Real-time jitter (DESIGN §5: p99 late ≈ 2.2 ms on the stock loop, bursts of
+#: intervals near 0. Real-time jitter (docs/DESIGN.md §5: p99 late ≈ 2.2 ms on the stock loop, bursts of
 #: at most one frame after a late plant wake-up) shrinks a genuine interval to ≈ 0.75 T at worst,
 #: so 0.6 T separates the two with margin on both sides.
 SHORT_INTERVAL_FRACTION = 0.6
@@ -55,10 +55,10 @@ INTERARRIVAL_WINDOW = 8
 #: second sender. Detected at once (no debounce: it cannot be jitter).
 FLOOD_FRAMES_PER_CYCLE = 2
 #: A timing fault stays set this long after the last short interval / flood (so it is visible in
-#: the 10 ms TCU_Status for at least 100 status frames; DESIGN §4.2 uses 1 s windows alike).
+#: the 10 ms TCU_Status for at least 100 status frames; docs/DESIGN.md §4.2 uses 1 s windows alike).
 TIMING_HOLD_S = 1.0
 
-#: DESIGN §4.2: wheel speed vs output-shaft speed × ratio > 2 m/s for 3 cycles. 2 m/s covers
+#: docs/DESIGN.md §4.2: wheel speed vs output-shaft speed × ratio > 2 m/s for 3 cycles. 2 m/s covers
 #: drive-shaft shuffle (|ω_o − ω_w| ≈ 3 rad/s at the output shaft → ≈ 0.9 m/s at the wheel),
 #: tyre slip at part load (< 5 % of 6 m/s) and the outer wheel in a tight corner (+10 %).
 WHEEL_SHAFT_TOL_M_S = 2.0
@@ -67,23 +67,23 @@ WHEEL_SHAFT_CYCLES = 3
 #: (creeping, stand-still): no wheel/shaft check.
 MIN_SHAFT_SPEED_RAD_S = 5.0
 
-#: Parallel mode (engine clutch closed): motor and engine sit on one input shaft (DESIGN §2.1),
+#: Parallel mode (engine clutch closed): motor and engine sit on one input shaft (docs/DESIGN.md §2.1),
 #: so their speeds differ only by the dual-mass flywheel's twist oscillation (a few rad/s at
 #: 20–30 Hz) and quantisation (0.5 / 0.25 rpm). 20 rad/s (≈ 190 rpm) is ≫ both and ≪ any real
 #: disagreement (a spoofed or stuck speed sensor during a shift moves by 100+ rad/s).
 MOTOR_ENGINE_TOL_RAD_S = 20.0
 MOTOR_ENGINE_CYCLES = 3
 
-#: Reference model of the clutch actuator (DESIGN §2.3: first order τ ≈ 25 ms + rate limit;
+#: Reference model of the clutch actuator (docs/DESIGN.md §2.3: first order τ ≈ 25 ms + rate limit;
 #: the plant uses 100 mm/s). The monitor predicts the position from the command history.
 ACTUATOR_TAU_S = 0.025
 ACTUATOR_RATE_MM_S = 100.0
 #: Tracking tolerance: one cycle of timing uncertainty (frames are one cycle old, the command
 #: reaches the CAS within the cycle) is 1 mm at the rate limit, plus calibration spread of τ
-#: (±30 %) ≈ 0.5 mm; 2 mm leaves margin. Debounced over 3 cycles (DESIGN §4.2 style).
+#: (±30 %) ≈ 0.5 mm; 2 mm leaves margin. Debounced over 3 cycles (docs/DESIGN.md §4.2 style).
 ACTUATOR_TRACKING_TOL_MM = 2.0
 ACTUATOR_TRACKING_CYCLES = 3
-#: Kiss point (DESIGN §2.3, ≈ 2.5 mm): at or below it the clutch transmits no torque.
+#: Kiss point (docs/DESIGN.md §2.3, ≈ 2.5 mm): at or below it the clutch transmits no torque.
 KISS_POINT_MM = 2.5
 #: Stuck closed: commanded at/below the kiss point but measured above it + margin for longer
 #: than the worst normal opening (12 mm → 2.5 mm at 100 mm/s = 95 ms; from the usual clamp
@@ -275,7 +275,7 @@ class WheelShaftPlausibility:
 
 
 class MotorEnginePlausibility:
-    """Motor speed vs engine speed in parallel mode (one rigid input side, DESIGN §2.1)."""
+    """Motor speed vs engine speed in parallel mode (one rigid input side, docs/DESIGN.md §2.1)."""
 
     def __init__(self, *, tol_rad_s: float = MOTOR_ENGINE_TOL_RAD_S, cycles: int = MOTOR_ENGINE_CYCLES,
                  latched: bool = True) -> None:
@@ -423,7 +423,7 @@ class TcuMonitors:
     ``cycle(inputs, t_s, last_outputs)`` takes the :class:`tcu_service.types.TcuInputs` snapshot
     and the outputs *sent in the previous cycle* (the commands the measurements can reflect).
     Plausibility and actuator faults are latched (they lead to SAFE_STATE, latched until
-    restart, DESIGN §4.2); the timing flag is held for ``TIMING_HOLD_S``.
+    restart, docs/DESIGN.md §4.2); the timing flag is held for ``TIMING_HOLD_S``.
 
     ``stuck_open_check`` (off by default): the slip-based "does not engage" check. It is right
     about the physics but not a SAFE_STATE reason on its own: when the TCU takes over a car whose

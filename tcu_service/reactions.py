@@ -1,4 +1,4 @@
-"""Reaction ladder of the TCU (DESIGN §4.2): fault bits, SAFE_STATE latch, bus/timing events.
+"""Reaction ladder of the TCU (docs/DESIGN.md §4.2): fault bits, SAFE_STATE latch, bus/timing events.
 
 Pure and clock-free: input-based rules are evaluated once per cycle from a :class:`TcuInputs`
 snapshot (``evaluate``); bus-side events are reported by the node (``report_*``) with their time.
@@ -17,7 +17,7 @@ a message not VALID (≈30 ms)                          ``FaultRxTimeout`` (+ ``
                                                       holds (``inputs_ok`` False)
 a required input invalid ≥ 100 ms (after start-up)    SAFE_STATE (latched); but if *all* inputs
   — measured from its last *good* frame               are invalid and no shift runs (the other
-  (``InputValidity.stale_s``, see below), or not      side restarts, issue 7): back to the
+  (``InputValidity.stale_s``, see below), or not      side restarts):       back to the
   VALID for ≥ 1 s although frames arrive             start-up wait, no SAFE_STATE
 plausibility: |v_wheel − r_w·ω_shaft/i_gear| > 2 m/s  SAFE_STATE after 3 consecutive cycles,
   on a shaft with a gear engaged                      ``FaultPlausibility``
@@ -30,7 +30,7 @@ flooded input ID (inter-arrival monitor)              ``FaultTiming`` for one se
 clutch actuator fault bit (CAS)                       ``FaultActuator``; no new shift
 ====================================================  ==============================================
 
-The 100 ms clock (DESIGN §4.2 "a required input invalid ≥ 100 ms", as decided for issue 8) runs
+The 100 ms clock (docs/DESIGN.md §4.2 "a required input invalid ≥ 100 ms") runs
 from the last *good* frame of the message: one that passed the length, CRC and range checks and
 whose alive counter was not REPEATED (``MessageStatus.invalid_for_s``; a WRONGSEQUENCE frame after
 a loss or a swap is good, though its values are not published). It does not run from the last
@@ -62,7 +62,7 @@ _FAULTS: dict[tuple[bool, ...], FaultFlags] = {}
 
 @dataclass(frozen=True)
 class ReactionConfig:
-    """Thresholds of the ladder (DESIGN §4.2)."""
+    """Thresholds of the ladder (docs/DESIGN.md §4.2)."""
 
     stale_safe_s: float = 0.100
     # Backstop: a required input continuously not VALID this long → SAFE_STATE even though intact
@@ -92,7 +92,7 @@ class Reactions:
 
 
 class ReactionLadder:
-    """Stateful (latching) evaluation of DESIGN §4.2; see the module docstring for the table."""
+    """Stateful (latching) evaluation of docs/DESIGN.md §4.2; see the module docstring for the table."""
 
     def __init__(self, cal: Calibration = NOMINAL, config: ReactionConfig | None = None) -> None:
         self.cal = cal
@@ -176,8 +176,8 @@ class ReactionLadder:
     def evaluate(self, inputs: TcuInputs, t_s: float, shifting: bool = True) -> Reactions:
         """Evaluate the input-based rules for the cycle at ``t_s``.
 
-        ``shifting``: a shift is in progress. Only used for the rest-bus-lost case (issue 7,
-        restart of the other side): when *every* input is invalid as the 100 ms rule fires and no
+        ``shifting``: a shift is in progress. Only used for the rest-bus-lost case (a restart of
+        the other side): when *every* input is invalid as the 100 ms rule fires and no
         shift is running, the TCU returns to the start-up wait instead of SAFE_STATE (everything
         else — one or some inputs lost, or anything during a shift — is SAFE_STATE).
         """

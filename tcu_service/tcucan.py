@@ -1,4 +1,4 @@
-"""The TCU's only module that names TX signals (DESIGN §1.2): ``create_<message>()`` → ``can.Message``.
+"""The TCU's only module that names TX signals (docs/DESIGN.md §1.2): ``create_<message>()`` → ``can.Message``.
 
 Each function encodes one frame with E2E protection through an
 :class:`hevcan.codec.E2ETransmitter` (the alive counter advances per frame).

@@ -1,4 +1,4 @@
-"""Absolute-deadline periodic ticker for asyncio (DESIGN §5).
+"""Absolute-deadline periodic ticker for asyncio (docs/DESIGN.md §5).
 
 Deadlines are ``t0 + k·period`` on the monotonic clock (``loop.time()`` = ``time.monotonic()``),
 never "sleep after the work", so the period does not drift with the work. Each tick calls a
@@ -8,7 +8,7 @@ the callback runs to completion with no ``await`` inside (snapshot → step → 
 Back-ends (``mode``):
 
 * ``"timerfd"`` (Linux): a kernel ``timerfd`` armed with an absolute, periodic CLOCK_MONOTONIC
-  deadline, watched with ``loop.add_reader``. DESIGN §5 measured p50 35–134 µs, p99 ≈ 0.45 ms.
+  deadline, watched with ``loop.add_reader``. docs/DESIGN.md §5 measured p50 35–134 µs, p99 ≈ 0.45 ms.
   Python 3.13 has ``os.timerfd_create``; on 3.11/3.12 a ctypes binding of libc is used.
 * ``"call_at"``: ``loop.call_at(deadline)``. Portable; late by ≈ 1 ms (epoll rounds timeouts up
   to whole milliseconds), p99 ≈ 2.2 ms.

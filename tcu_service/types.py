@@ -1,4 +1,4 @@
-"""Value types of the TCU data flow (DESIGN §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
+"""Value types of the TCU data flow (docs/DESIGN.md §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
 
 All quantities are SI (rad/s, N·m, m/s, s) except actuator strokes in mm, which is what the CAN
 matrix carries. Both dataclasses are frozen: a snapshot is taken once per 10 ms cycle and never
@@ -59,7 +59,7 @@ class InputValidity:
         0 while valid; otherwise the time since the last *good* frame of the message — one that
         passed the length, CRC and range checks and whose counter was not REPEATED
         (:meth:`hevcan.supervision.MessageStatus.invalid_for_s`; ∞ if none ever arrived).
-        The 100 ms rule of DESIGN §4.2 compares this value: it runs while the message is silent,
+        The 100 ms rule of docs/DESIGN.md §4.2 compares this value: it runs while the message is silent,
         corrupted or frozen, not while intact frames arrive and the E2E_SM is still recovering.
     e2e_fault : bool
         Invalid although frames keep arriving (CRC / sequence / length / range errors), as
@@ -170,7 +170,7 @@ class TcuInputs:
 
 @dataclass(frozen=True)
 class FaultFlags:
-    """One-bit faults of ``TCU_Status`` (DESIGN §4.2)."""
+    """One-bit faults of ``TCU_Status`` (docs/DESIGN.md §4.2)."""
 
     rx_timeout: bool = False
     e2e: bool = False

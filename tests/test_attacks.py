@@ -310,7 +310,7 @@ def test_measured_figures(results) -> None:
     r = results
     assert r["own_tx_id"].reaction_time_s <= 0.010
     assert r["silence_esc"].reaction_time_s <= 0.110
-    assert r["drop_3"].extra["invalid_at_cycle"] in (2, 3, 4)  # 3 ± 1 (DESIGN §4.1)
+    assert r["drop_3"].extra["invalid_at_cycle"] in (2, 3, 4)  # 3 ± 1 (docs/DESIGN.md §4.1)
     assert r["spoof_wheels"].frames_used > 0  # valid E2E: only plausibility can stop it
     # one wheel spoofed: only the per-wheel check sees it (the mean moves by 0.8 m/s < 2 m/s)
     one = r["spoof_one_wheel"]

@@ -38,7 +38,7 @@ def test_model_matches_design_section_2_2():
     np.testing.assert_allclose(m.A, A)
     np.testing.assert_allclose(m.B, B)
     np.testing.assert_allclose(m.E, E)
-    # shaft mode ≈ 75 rad/s while slipping (DESIGN §2.3)
+    # shaft mode ≈ 75 rad/s while slipping (docs/DESIGN.md §2.3)
     wn = np.sqrt(k * s)
     assert 70 < wn < 80
 

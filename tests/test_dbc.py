@@ -1,4 +1,4 @@
-"""DBC contract (DESIGN §4): messages, senders, receivers, cycle times, E2E layout, comments."""
+"""DBC contract (docs/DESIGN.md §4): messages, senders, receivers, cycle times, E2E layout, comments."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from hevcan.dbc import dbc_path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# DESIGN §4 table: id, name, sender, receivers, payload signals
+# docs/DESIGN.md §4 table: id, name, sender, receivers, payload signals
 MATRIX = {
     0x0A0: ("HCU_Request", "HCU", {"TCU"}, {"TargetGear", "DriverTorqueDemand", "InertiaPhaseTimeTarget"}),
     0x0B0: ("EMS_Engine", "EMS", {"TCU"}, {"EngineSpeed", "EngineTorqueActual"}),

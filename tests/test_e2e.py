@@ -1,4 +1,4 @@
-"""AUTOSAR E2E Profile 22 known answers (DESIGN §4.1), codec round trips and encode errors."""
+"""AUTOSAR E2E Profile 22 known answers (docs/DESIGN.md §4.1), codec round trips and encode errors."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Virtual ECUs: cycle time and phase of every message, E2E on every frame, HCU content,
-command application only while valid, and the command-loss fallbacks (DESIGN §4, §4.2)."""
+command application only while valid, and the command-loss fallbacks (docs/DESIGN.md §4, §4.2)."""
 
 from __future__ import annotations
 
@@ -96,14 +96,14 @@ def test_hcu_sends_scenario_target_gear_demand_and_inertia_time(codec: CanCodec,
 
 
 def test_reference_shift_initial_state(codec: CanCodec, upshift) -> None:
-    # DESIGN §2.4 conditions (≈ 21 km/h in 1st): upshift_1_2 itself starts at 14 km/h so that the
+    # docs/DESIGN.md §2.4 conditions (≈ 21 km/h in 1st): upshift_1_2 itself starts at 14 km/h so that the
     # car reaches them when the speed change begins (after preselect and torque phase)
     emu = Emulator(apply_overrides(upshift, ["scenario.initial_speed_kmh=21"]), codec)
     emu.step(0.0)
     tr = emu.truth
     assert tr.engine_speed_rad_s * 30 / 3.141592653589793 == pytest.approx(3000, rel=0.03)
     assert tr.shaft1_gear == 1 and tr.clutch1_locked
-    # DESIGN §2.4: slip of clutch 2 once gear 2 is preselected ≈ 134 rad/s
+    # docs/DESIGN.md §2.4: slip of clutch 2 once gear 2 is preselected ≈ 134 rad/s
     slip2_preselected = tr.engine_speed_rad_s - upshift.plant.overall_ratio(2) * tr.output_shaft_speed_rad_s
     assert slip2_preselected == pytest.approx(134, rel=0.05)
 

@@ -293,7 +293,7 @@ def test_stick_slip_cycle_with_compliant_drive_shaft():
 
 
 # ----------------------------------------------------------------------------------------------
-# consistency with the control model (DESIGN §2.2)
+# consistency with the control model (docs/DESIGN.md §2.2)
 # ----------------------------------------------------------------------------------------------
 def design_matrices(p: PlantParams):
     i1, i2 = p.overall_ratio(1), p.overall_ratio(2)
@@ -676,7 +676,7 @@ def test_friction_coefficient_temperature_and_slip():
 
 def test_shuffle_mode_frequency_and_damping_in_second_gear():
     """Torque step in 2nd: the drive-shaft (shuffle) oscillation of the stepped plant has the
-    analytic frequency and damping of the two-inertia model (DESIGN §2.3: ≈24 rad/s)."""
+    analytic frequency and damping of the two-inertia model (docs/DESIGN.md §2.3: ≈24 rad/s)."""
     p = P
     i2 = p.overall_ratio(2)
     j_oc = p.output_inertia_kg_m2 + i2**2 * (p.input_inertia_kg_m2 + p.shaft_inertia_kg_m2)

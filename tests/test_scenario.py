@@ -1,4 +1,4 @@
-"""Scenario loading, the packaged scenarios and ``--set KEY=VALUE`` overrides (DESIGN §6.1)."""
+"""Scenario loading, the packaged scenarios and ``--set KEY=VALUE`` overrides (docs/DESIGN.md §6.1)."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_packaged_scenarios_load_through_importlib_resources() -> None:
 
 def test_upshift_1_2_is_the_design_reference_shift() -> None:
     s = load_scenario("upshift_1_2")
-    # starts at 14 km/h: preselect + torque phase take the car to ≈ 21 km/h / 3000 rpm (DESIGN §2.4)
+    # starts at 14 km/h: preselect + torque phase take the car to ≈ 21 km/h / 3000 rpm (docs/DESIGN.md §2.4)
     # when the speed change begins
     assert s.initial_gear == 1 and s.initial_speed_kmh == pytest.approx(14.0)
     assert s.driver_torque_nm == pytest.approx(100.0) and s.inertia_phase_time_ms == pytest.approx(400.0)

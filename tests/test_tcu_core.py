@@ -66,7 +66,7 @@ def test_carstate_before_any_frame_is_invalid(codec):
 
 
 def test_only_carstate_and_tcucan_name_dbc_signals(codec):
-    """DESIGN §1.2: one module per side names RX signals, one names TX signals."""
+    """docs/DESIGN.md §1.2: one module per side names RX signals, one names TX signals."""
     import pathlib
 
     import tcu_service

@@ -1,4 +1,4 @@
-"""Inertia-phase H∞ loop-shaping design at 10 ms (DESIGN §3.2), per upshift.
+"""Inertia-phase H∞ loop-shaping design at 10 ms (docs/DESIGN.md §3.2), per upshift.
 
 Design plant: the control-oriented model (:mod:`tcu_service.control.model`) sampled with ZOH at
 ``Ts`` plus one sample of CAN transport delay on both inputs. Pre-compensator::
@@ -10,7 +10,7 @@ i.e. the desired loop shapes are the seed's pure integrators with crossovers ω_
 / slip loop) and ω_c = 17.5 rad/s (clutch / output-torque loop), with an extra integral boost
 ``(s + z_m)/s`` (z_m = 8 rad/s, below the 20 rad/s crossover) on the slip loop so that a constant
 input-torque error (feed-forward error, engine torque error) leaves no steady slip error (the plain
-DESIGN §3.2 shape gives integral action on the torque loop only; the slip loop's integrator would be
+docs/DESIGN.md §3.2 shape gives integral action on the torque loop only; the slip loop's integrator would be
 the plant's). The loop-shaping synthesis, the CAN delay and the shaft mode pull the realised
 crossover of the torque loop well below ``ω_c``: ``ω_c`` = 10 rad/s gave only 6.0 rad/s
 (:func:`crossover_frequencies`); 17.5 rad/s gives the seed's 10 rad/s (10.0 on 1→2, 10.1 on 2→3)
@@ -152,7 +152,7 @@ def make_w1(params: DrivelineParams, ts_s: float,
     motor_crossover_rad_s, clutch_crossover_rad_s : float
         Desired crossovers of the slip (motor) and output-torque (clutch) loops (rad/s).
     slip_integral_zero_rad_s : float
-        Zero of the slip-loop integral boost (rad/s); 0 gives the plain DESIGN §3.2 shape.
+        Zero of the slip-loop integral boost (rad/s); 0 gives the plain docs/DESIGN.md §3.2 shape.
 
     Returns
     -------

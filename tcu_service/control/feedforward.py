@@ -1,6 +1,6 @@
 """Inertia-phase feed-forward: inversion of the nominal rigid-body model (seed §3.2 FF).
 
-With the off-going clutch open, from the bodies of DESIGN §2.1 and the references of
+With the off-going clutch open, from the bodies of docs/DESIGN.md §2.1 and the references of
 :mod:`tcu_service.control.reference`::
 
     ω̇_w  = (T_o,ref − T_load)/J_v                          vehicle

@@ -1,7 +1,7 @@
 """Closed-loop check of :class:`InertiaPhaseControl` on the linear control-oriented model.
 
 Used by the tests, the design report and the benchmark (not by the TCU at run time). The plant is
-the continuous model of DESIGN §2.2 (``T_c,off = 0``) integrated exactly (ZOH) at ``ts/substeps``;
+the continuous model of docs/DESIGN.md §2.2 (``T_c,off = 0``) integrated exactly (ZOH) at ``ts/substeps``;
 every command reaches the plant ``delay_samples`` samples after it was computed (CAN transport
 delay); the controller sees the true slip and output torque at the sample instants.
 """

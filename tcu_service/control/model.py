@@ -1,9 +1,9 @@
-"""Control-oriented driveline model of the inertia phase (DESIGN §2.2), for any upshift n → n+1.
+"""Control-oriented driveline model of the inertia phase (docs/DESIGN.md §2.2), for any upshift n → n+1.
 
 States ``x = (ω_s, ω_o − ω_w, T_o)``: on-coming clutch slip ``ω_s = ω_in − i_on ω_o`` (rad/s,
 positive during a power-on upshift and decreasing to 0 at lock-up), drive-shaft twist rate (rad/s),
 output-shaft torque (N·m). Inputs ``u = (T_in, T_c,off, T_c,on)`` (N·m), ``T_in = T_e + T_m``;
-disturbance ``T_load`` (N·m at the wheels). From the bodies of DESIGN §2.1::
+disturbance ``T_load`` (N·m at the wheels). From the bodies of docs/DESIGN.md §2.1::
 
     J_in ω̇_in = T_in − T_c,off − T_c,on
     J_t  ω̇_o  = i_off T_c,off + i_on T_c,on − T_o
@@ -16,7 +16,7 @@ disturbance ``T_load`` (N·m at the wheels). From the bodies of DESIGN §2.1::
 NOTE: this deliberately differs from the seed paper's eq. (1): the seed prints the same structure
 (zero pattern, ``c_o`` rows) but its entries mix two referrals of ``J_a2,eq`` and name
 ``T_v``/``T_cl`` inconsistently (typos). The matrices here are re-derived from first principles
-as in DESIGN §2.2; for the 1→2 shift ``i_off = i_1``, ``i_on = i_2`` and they equal DESIGN's A, B, E.
+as in docs/DESIGN.md §2.2; for the 1→2 shift ``i_off = i_1``, ``i_on = i_2`` and they equal DESIGN's A, B, E.
 
 Clutch/shaft convention: odd gears are on shaft 1 (clutch 1), even gears on shaft 2 (clutch 2);
 the off-going clutch is the one of ``from_gear``'s shaft, the on-coming one that of ``to_gear``.
@@ -159,7 +159,7 @@ class ControlModel:
 
 
 def control_model(params: DrivelineParams) -> ControlModel:
-    """Build the matrices of DESIGN §2.2 for the given parameters.
+    """Build the matrices of docs/DESIGN.md §2.2 for the given parameters.
 
     Parameters
     ----------

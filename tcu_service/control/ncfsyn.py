@@ -1,7 +1,7 @@
 """Glover–McFarlane H∞ loop-shaping synthesis (normalised-coprime-factor robust stabilisation).
 
 python-control 0.10 has no ``ncfsyn`` and slycot does not wrap SLICOT SB10ID/SB10KD, so this module
-implements the explicit central-controller formulas of DESIGN §3.1 for a *shaped* plant
+implements the explicit central-controller formulas of docs/DESIGN.md §3.1 for a *shaped* plant
 ``G_s = W2 G W1 = (A, B, C, D)``:
 
 * continuous time, ``D ≠ 0`` allowed (McFarlane & Glover; SLICOT SB10ID). At ``factor = 1`` exactly

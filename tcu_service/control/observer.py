@@ -1,6 +1,6 @@
-"""Output-shaft torque observer (no torque sensor in a car; DESIGN §3.3).
+"""Output-shaft torque observer (no torque sensor in a car; docs/DESIGN.md §3.3).
 
-Model (output side of DESIGN §2.1), states ``z = (ω_o, ω_w, θ, d)``::
+Model (output side of docs/DESIGN.md §2.1), states ``z = (ω_o, ω_w, θ, d)``::
 
     J ω̇_o = τ + d − T_o,     J_v ω̇_w = T_o − T_load,     θ̇ = ω_o − ω_w,     ḋ = 0
     T_o = k_o θ + c_o (ω_o − ω_w)
