@@ -541,7 +541,7 @@ def build_commands(a: argparse.Namespace, trace: str, emu_log: str, tcu_log: str
         tcu += ["--gc", a.tcu_gc]
     if a.tcu_timing:
         tcu += ["--timing-log", tcu_log.replace(".log", "_timing.csv")]
-    emu = [py, "-m", "plant_emulator", "run", *bus, "--scenario", a.scenario]
+    emu = [py, "-m", "plant_emulator", "run", *bus, "--scenario", a.scenario, "--wait-tcu", f"{a.wait_tcu:g}"]
     if a.emulator_rt_priority is not None:
         emu += ["--rt-priority", str(a.emulator_rt_priority)]
     if not a.no_service_logs:
@@ -709,6 +709,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tcu-cmd", metavar="CMD", help="command that replaces 'python -m tcu_service' "
                    "(shell-quoted; 'run' and the bus/controller/log arguments are appended)")
     p.add_argument("--order", choices=("tcu-first", "emulator-first"), default="tcu-first")
+    p.add_argument("--wait-tcu", type=float, default=0.0, metavar="S",
+                   help="the emulator's --wait-tcu (default 0: the scenario starts at once, so --order and "
+                        "--gap decide what the TCU finds; plant-emulator's own default is 30)")
     p.add_argument("--gap", type=float, default=0.0, help="emulator-first: seconds before the TCU starts")
     p.add_argument("--kill", choices=("tcu", "emulator"), help="SIGKILL this process mid-run")
     p.add_argument("--kill-at", type=float, default=1.0, help="when: seconds of the (first) emulator's scenario time")

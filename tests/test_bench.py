@@ -1,4 +1,4 @@
-"""Closed-loop bench (tcu_bench): CLI, outputs, determinism, CAN log, KPI targets (issue 6).
+"""Closed-loop bench (tcu_bench): CLI, outputs, determinism, CAN log, KPI targets.
 
 The nominal closed loop (upshift_1_2, H∞, ff_error 0) runs once per session (fixture ``nominal``)
 through the real CLI; ``compare`` runs once (fixture ``compare``) for the FF-error ordering.

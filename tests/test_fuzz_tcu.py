@@ -1,4 +1,4 @@
-"""Fuzzing the TCU's receive path (issue 8): random payloads on every protected ID, through
+"""Fuzzing the TCU's receive path: random payloads on every protected ID, through
 ``TcuNode.on_message`` and its 10 ms ``step``, with a kinematic car supplying the genuine frames.
 
 Seeded generator (deterministic, reproducible from the seed in the assertion message). Each

@@ -1,4 +1,4 @@
-"""Physics tests of the plant emulator's driveline, actuators and sensors (issue 3, items 1–2).
+"""Physics tests of the plant emulator's driveline, actuators and sensors.
 
 Each test compares with a value computed here from first principles and the plant's own true
 parameters, so a wrong inertia referral, ratio, sign or booking makes it fail.

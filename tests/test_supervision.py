@@ -220,7 +220,7 @@ def test_frame_just_after_the_tick_is_not_missing(sup, make_frame) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# the 100 ms clock runs from the last good frame (issue 8; docs/DESIGN.md §4.2 as decided by the lead)
+# the 100 ms clock runs from the last good frame (docs/DESIGN.md §4.2)
 # ---------------------------------------------------------------------------------------------
 def _crc_valid_frame(codec, name, values, counter):
     """A CRC-valid frame of ``name`` with an explicit counter and possibly out-of-range values."""

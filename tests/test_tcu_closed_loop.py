@@ -1,5 +1,5 @@
 """Closed loop in real time: ``tcu-service``'s shell and the plant emulator's shell on one virtual
-bus in one event loop, scenario ``upshift_1_2`` (issue 5, "Done when").
+bus in one event loop, scenario ``upshift_1_2``.
 
 Checks: the shift completes, no SAFE_STATE, ``TCU_Status`` walks through the phases in order,
 every TCU message is seen every 10 ms (mean, p99 and max period are printed for the report).

@@ -457,7 +457,7 @@ def _lost(stale):
 
 
 def test_rest_bus_lost_outside_a_shift_waits_instead_of_safe_state(controller_factory):
-    """Issue 7 item 2: the other side restarts while the TCU is in a fixed gear."""
+    """The other side restarts while the TCU is in a fixed gear."""
     sim = _Sim(controller_factory("pd"))
     for _ in range(3):
         sim.step()

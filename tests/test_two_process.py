@@ -1,4 +1,4 @@
-"""Two programs on one bus (issue 7): ``tcu-service run`` + ``plant-emulator run`` as processes.
+"""Two programs on one bus: ``tcu-service run`` + ``plant-emulator run`` as processes.
 
 Every udp_multicast run happens inside a private network namespace made for it
 (:func:`tcu_bench.netns.netns_command`; skipped with the reason where it cannot be made) through
@@ -315,7 +315,9 @@ def test_udp_tcu_killed_mid_shift_and_restarted(tmp_path):
                     "--logger")
     emu, tcu1, tcu2 = proc_of(s, "emulator"), proc_of(s, "tcu"), proc_of(s, "tcu_2")
     assert tcu1["ended_by"].startswith("SIGKILL"), describe(s)
-    assert emu["returncode"] == 0 and emu["ended_by"] == "self", describe(s)
+    # the emulator ran to its end and says the TCU was lost mid-run (exit 1, docs/DESIGN.md §7)
+    assert emu["returncode"] == 1 and emu["ended_by"] == "self", describe(s)
+    assert any("TCU lost mid-run" in line for line in emu["stderr_tail"]), describe(s)
     assert tcu2["returncode"] == 0, describe(s)
     from tcu_bench.kpis import read_trace_csv
 
@@ -357,14 +359,16 @@ def test_udp_emulator_killed_while_shifting_tcu_goes_safe_state(tmp_path):
     tr = read_trace_csv(Path(s["out"]) / "trace_2.csv")
     seen = {str(p) for p in tr["shift_phase"] if str(p) not in ("NONE", "nan")}
     assert seen == {"SAFE_STATE"}, seen
-    assert proc_of(s, "emulator_2")["returncode"] == 0 and proc_of(s, "tcu")["returncode"] == 0, describe(s)
+    # the second emulator's scenario did not complete: exit 1 naming SAFE_STATE (docs/DESIGN.md §7)
+    emu2 = proc_of(s, "emulator_2")
+    assert emu2["returncode"] == 1 and any("SAFE_STATE" in line for line in emu2["stderr_tail"]), describe(s)
+    assert proc_of(s, "tcu")["returncode"] == 0, describe(s)
 
 
 @pytest.mark.netns
 def test_udp_emulator_restarted_in_fixed_gear_tcu_waits_then_resumes(tmp_path):
     """Emulator killed after the shift (FIXED_GEAR 2) and restarted: the TCU must *wait* —
-    FIXED_GEAR with FaultRxTimeout, no SAFE_STATE — and run the new emulator's scenario (issue 7
-    item 2). Fails today: the TCU latches SAFE_STATE 100 ms after the inputs stop, shifting or not.
+    FIXED_GEAR with FaultRxTimeout, no SAFE_STATE — and run the new emulator's scenario.
     (TCU run with HOLD_COMMANDS_UNTIL_STARTED, as in the test above.)"""
     _need_netns()
     shim = tmp_path / "tcu_hold_commands.py"
