@@ -43,11 +43,11 @@ _LAZY = {
 def __getattr__(name: str) -> object:
     import importlib
 
+    value: object
     if name == "SUMMARY_KEYS":  # needs tcu_bench.kpis (numpy): computed on first use
-        from . import kpis as K
+        from .subparsers.common import summary_keys
 
-        value: object = K.KPI_KEYS + ("torque_rms_error_second_half_nm", "torque_rms_error_second_half_pct",
-                                      "pre_shift_output_torque_nm")
+        value = summary_keys()
     elif name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
     else:

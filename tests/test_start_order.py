@@ -108,6 +108,7 @@ def test_no_tcu_exits_non_zero_with_one_clear_line(tmp_path: Path) -> None:
 def test_tcu_alone_sends_gear_cmd_every_10_ms(tmp_path: Path) -> None:
     tcu = _run("tcu_alone", tmp_path)["tcu"]
     assert tcu["rc"] == 0, tcu["err"]
+    assert "running on udp_multicast channel ff11::4843:5531" in tcu["err"]  # not "unknown"
     codec = CanCodec()
     gear_id = codec.spec(TCU_GEAR_CMD).frame_id
     frames = [m for m in can.LogReader(str(tmp_path / "tcu.asc")) if m.arbitration_id == gear_id]

@@ -40,6 +40,14 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--list-keys", action="store_true", help="list the --set keys and exit")
 
 
+def summary_keys() -> tuple[str, ...]:
+    """The KPIs the run commands print: the docs/DESIGN.md §6.2 keys plus three extras."""
+    from tcu_bench import kpis as K
+
+    return tuple(K.KPI_KEYS) + ("torque_rms_error_second_half_nm", "torque_rms_error_second_half_pct",
+                                "pre_shift_output_torque_nm")
+
+
 def list_keys() -> int:
     from plant_emulator.scenario import valid_keys
 

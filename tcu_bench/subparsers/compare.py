@@ -24,7 +24,7 @@ def add_subparser(subparsers) -> argparse.ArgumentParser:
 
 
 def compare_markdown(scenario_name: str, overrides: Sequence[str], runs: Sequence[dict[str, Any]]) -> str:
-    from tcu_bench.cli import SUMMARY_KEYS
+    SUMMARY_KEYS = common.summary_keys()
 
     heads = [f"{r['controller'].upper()} ff {r['ff_error']:g}" for r in runs]
     lines = [f"# Controller comparison — {scenario_name}", ""]

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         return common.list_keys()
     from tcu_bench import harness as H
     from tcu_bench import kpis as K
-    from tcu_bench.cli import SUMMARY_KEYS
+    SUMMARY_KEYS = common.summary_keys()
 
     try:
         H.check_log_format(args.log_format)
