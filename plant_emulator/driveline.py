@@ -12,7 +12,7 @@ A locked clutch and an engaged gear are rigid constraints; rigidly connected nod
 uses ω_o). Each cluster's inertia is ``Σ J_n r_n²`` and its torque ``Σ r_n T_n`` (so with both
 gears engaged and both clutches slipping the output cluster has
 ``J_t = J_o + J_s (i_1² + i_2²)``, docs/DESIGN.md §2.2's J_t plus the small output inertia J_o).
-The control model of docs/DESIGN.md §2.2 — re-derived from §2.1, not the seed's eq. 1, whose entries mix
+The control model of docs/DESIGN.md §2.2 — re-derived from §2.1, not the paper's eq. 1, whose entries mix
 two referrals of J_a2,eq — is this model linearised in the inertia phase (checked in
 ``tests/test_plant_physics.py``).
 

@@ -19,7 +19,7 @@ Inertia phase
     Starts at the *release of the off-going clutch*, i.e. the start of the speed change: the
     first row after ``t_shift`` where ``|slip_off| > 1 rpm`` is found, then the start is the last
     row at or before it where ``|slip_off| ≤ 0.01 rpm`` (the clutch was still stuck). The backward
-    search matters: the seed's slip reference starts with zero slip acceleration, so the slip
+    search matters: the paper's slip reference starts with zero slip acceleration, so the slip
     departs from zero cubically and a plain 1 rpm threshold would start the phase 20–60 ms late.
     If the off-going clutch was never stuck after ``t_shift`` the TCU's first ``INERTIA_PHASE``
     row is used instead (``inertia_start_source`` says which).

@@ -1,10 +1,10 @@
 """Figures of the bench (matplotlib, Agg backend, no display needed).
 
-- :func:`plot_shift` → ``shift.png``: the seed's Fig. 4 panels (a) clutch actuator positions
+- :func:`plot_shift` → ``shift.png``: the paper's Fig. 4 panels (a) clutch actuator positions
   (command and actual), (b) torques (engine, motor, clutch 1, clutch 2), (c) angular speeds
   (engine, input shafts), (d) on-coming clutch slip with its reference, (e) output-shaft torque
   (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass).
-- :func:`plot_compare` → ``compare.png``: the seed's Figs 6–9 on one page, H∞ (left) and PD
+- :func:`plot_compare` → ``compare.png``: the paper's Figs 6–9 on one page, H∞ (left) and PD
   (right), feed-forward error 0 (solid) and 0.3 (dashed): torques, slip, output torque and the
   clutch-2 torque command ``T_c2,d``.
 
@@ -93,7 +93,7 @@ def _plot(ax, t, y, *args, **kw):
 
 
 def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: str | Path, title: str = "") -> None:
-    """Write the six-panel shift figure (seed Fig. 4 layout) to ``path``."""
+    """Write the six-panel shift figure (the paper's Fig. 4 layout) to ``path``."""
     t = np.asarray(trace["time_s"], dtype=float)
     lo, hi = _window(trace, kpis)
     m = (t >= lo) & (t <= hi)

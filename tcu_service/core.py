@@ -71,7 +71,7 @@ class CoreConfig:
     # before the references start, the soft lock-up adds ≈ 35 ms at the end).
     inertia_time_lead_s: float = 0.03
     # Output-torque reference of the inertia phase (reference shaping for jerk): no mid-phase hump
-    # (β = 0; the seed's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
+    # (β = 0; the paper's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
     # transition (peak rate π/2·ΔT/T, the lowest of the zero-end-rate shapes; quintic: 1.875·ΔT/T)
     # spanning the whole *measured* inertia-phase target (not the shortened slip reference), since
     # vehicle jerk is proportional to the output-torque rate.

@@ -115,7 +115,7 @@ def test_crossovers(d12):
     cr = crossover_frequencies(d12)
     assert 12.0 < cr["slip"] < 30.0
     assert 4.0 < cr["torque"] < 15.0
-    # the W1 torque-loop target (17.5 rad/s) is chosen so the realised crossover is the seed's
+    # the W1 torque-loop target (17.5 rad/s) is chosen so the realised crossover is the paper's
     # 10 rad/s (W1 at 10 rad/s realised only 6 rad/s); 2→3 the same
     assert cr["torque"] == pytest.approx(10.0, abs=0.5)
     cr23 = crossover_frequencies(design_inertia_controller(NOMINAL, 2, 3))

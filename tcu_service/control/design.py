@@ -6,14 +6,14 @@ Design plant: the control-oriented model (:mod:`tcu_service.control.model`) samp
     W1(s) = G_lf(s)⁻¹ · diag(ω_m/s · (s + z_m)/s,  ω_c/s)
     G_lf(s) = [[a/s, b/s], [0, c]]       (rigid-body part of G: ω̇_s ≈ a T_in + b T_c,on, T_o ≈ c T_c,on)
 
-i.e. the desired loop shapes are the seed's pure integrators with crossovers ω_m = 20 rad/s (motor
+i.e. the desired loop shapes are the paper's pure integrators with crossovers ω_m = 20 rad/s (motor
 / slip loop) and ω_c = 17.5 rad/s (clutch / output-torque loop), with an extra integral boost
 ``(s + z_m)/s`` (z_m = 8 rad/s, below the 20 rad/s crossover) on the slip loop so that a constant
 input-torque error (feed-forward error, engine torque error) leaves no steady slip error (the plain
 docs/DESIGN.md §3.2 shape gives integral action on the torque loop only; the slip loop's integrator would be
 the plant's). The loop-shaping synthesis, the CAN delay and the shaft mode pull the realised
 crossover of the torque loop well below ``ω_c``: ``ω_c`` = 10 rad/s gave only 6.0 rad/s
-(:func:`crossover_frequencies`); 17.5 rad/s gives the seed's 10 rad/s (10.0 on 1→2, 10.1 on 2→3)
+(:func:`crossover_frequencies`); 17.5 rad/s gives the paper's 10 rad/s (10.0 on 1→2, 10.1 on 2→3)
 with γ and the corner spectral radii unchanged (see docs/RESULTS.md §6).
 ``W1`` is discretised with ZOH, ``W2 = I``; the synthesis is discrete
 (:func:`tcu_service.control.ncfsyn.ncfsyn`, factor 1.1).

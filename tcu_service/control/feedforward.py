@@ -1,4 +1,4 @@
-"""Inertia-phase feed-forward: inversion of the nominal rigid-body model (seed §3.2 FF).
+"""Inertia-phase feed-forward: inversion of the nominal rigid-body model (the paper's §3.2 FF).
 
 With the off-going clutch open, from the bodies of docs/DESIGN.md §2.1 and the references of
 :mod:`tcu_service.control.reference`::
@@ -8,7 +8,7 @@ With the off-going clutch open, from the bodies of docs/DESIGN.md §2.1 and the 
     T_c,on = (T_o,ref + J_t ω̇_o)/i_on                        transmission (≈ T_o/i_on quasi-static)
     T_in   = T_c,on + J_in (ω̇_s,ref + i_on ω̇_o)              power-source side (ω̇_in = ω̇_s + i_on ω̇_o)
 
-Both terms are multiplied by ``(1 − ff_error)`` (the seed's 30 % case is ``ff_error = 0.3``: the
+Both terms are multiplied by ``(1 − ff_error)`` (the paper's 30 % case is ``ff_error = 0.3``: the
 feed-forward is 70 % of the nominal).
 """
 

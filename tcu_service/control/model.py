@@ -13,7 +13,7 @@ disturbance ``T_load`` (N·m at the wheels). From the bodies of docs/DESIGN.md �
     ẋ2 = (i_off T_c,off + i_on T_c,on − T_o)/J_t − (T_o − T_load)/J_v
     ẋ3 = k_o x2 + c_o ẋ2
 
-NOTE: this deliberately differs from the seed paper's eq. (1): the seed prints the same structure
+NOTE: this deliberately differs from the paper's eq. (1): the paper prints the same structure
 (zero pattern, ``c_o`` rows) but its entries mix two referrals of ``J_a2,eq`` and name
 ``T_v``/``T_cl`` inconsistently (typos). The matrices here are re-derived from first principles
 as in docs/DESIGN.md §2.2; for the 1→2 shift ``i_off = i_1``, ``i_on = i_2`` and they equal DESIGN's A, B, E.

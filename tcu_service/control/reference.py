@@ -1,4 +1,4 @@
-"""Inertia-phase reference trajectories (docs/DESIGN.md §2.4, seed §3.1).
+"""Inertia-phase reference trajectories (docs/DESIGN.md §2.4, the paper's §3.1).
 
 Slip of the on-coming clutch (``τ`` time since the inertia phase started, ``T`` its desired
 duration, ``ε`` the 10 rpm lock-up threshold). Default profile ``"soft_landing"``:
