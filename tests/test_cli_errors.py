@@ -129,7 +129,8 @@ def test_console_modules_import_nothing_heavy() -> None:
     assert out.strip() == ""
 
 
-@pytest.mark.parametrize(("args", "delay_s"), [(["-m", "tcu_bench", "simulate"], 1.0), (["-m", "tcu_service", "design"], 0.3)])
+@pytest.mark.parametrize(("args", "delay_s"), [(["-m", "tcu_bench", "simulate"], 1.0), (["-m", "tcu_service", "design"], 0.3),
+                                             (["-m", "tcu_service", "run", "--interface", "virtual"], 0.6)])
 def test_ctrl_c_while_starting_is_one_line(args, delay_s, tmp_path) -> None:
     proc = _popen(args + ["--out", str(tmp_path / "out")] if args[-1] == "simulate" else args)
     # importing and designing take seconds: this lands in the start-up (not earlier: a Ctrl-C
