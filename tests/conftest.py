@@ -13,6 +13,16 @@ from hevcan.codec import CanCodec, E2ETransmitter
 
 _channel_ids = itertools.count()
 
+#: Markers whose tests run against the wall clock (asyncio services on a real bus, processes, a
+#: network namespace, vcan0): they form the ``realtime`` tier, kept out of the fast default run.
+_REALTIME_MARKERS = frozenset({"asyncio", "netns", "vcan"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if any(item.get_closest_marker(m) is not None for m in _REALTIME_MARKERS):
+            item.add_marker(pytest.mark.realtime)
+
 
 @pytest.fixture(scope="session")
 def codec() -> CanCodec:

@@ -187,6 +187,7 @@ def test_cli_coastdown_writes_trace_and_log(tmp_path: Path) -> None:
     assert len(logged) == 7 * 200
 
 
+@pytest.mark.realtime
 def test_cli_sigint_stops_cleanly_with_exit_0(tmp_path: Path) -> None:
     channel = f"cli-int-{os.getpid()}"
     rc, out, err = _cli(["run", "-i", "virtual", "-c", channel, "--scenario", "coastdown", "--trace", "t.csv"],

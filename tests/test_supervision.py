@@ -167,10 +167,8 @@ def _flip_rejections(codec: CanCodec, nominal_values, bits: int) -> tuple[int, i
 
 
 @pytest.mark.parametrize("bits", [1, 2])
-def test_every_one_and_two_bit_flip_is_rejected(codec, nominal_values, bits, capsys) -> None:
+def test_every_one_and_two_bit_flip_is_rejected(codec, nominal_values, bits) -> None:
     tested, rejected = _flip_rejections(codec, nominal_values, bits)
-    with capsys.disabled():
-        print(f"\n{bits}-bit flips: {tested} frames tested, {rejected} rejected")
     assert tested == 11 * 16 * (64 if bits == 1 else 64 * 63 // 2)
     assert rejected == tested
 

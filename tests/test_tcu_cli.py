@@ -47,6 +47,7 @@ def test_bus_that_cannot_open_is_one_line_and_exit_2():
     assert p.returncode == 2 and "unknown CAN interface" in p.stderr
 
 
+@pytest.mark.realtime
 def test_duration_run_exits_0(tmp_path):
     log = tmp_path / "tcu.log"
     p = _run(["run", "--interface", "virtual", "--channel", f"cli-{os.getpid()}", "--duration", "0.3",
@@ -60,6 +61,7 @@ def test_duration_run_exits_0(tmp_path):
     assert 0x120 not in {f.arbitration_id for f in frames}
 
 
+@pytest.mark.realtime
 def test_sigterm_sends_safe_frames_and_exits_0_within_1s(tmp_path, codec):
     log = tmp_path / "tcu.log"
     proc = subprocess.Popen(PY + ["run", "--interface", "virtual", "--channel", f"sig-{os.getpid()}",
