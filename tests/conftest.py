@@ -20,6 +20,8 @@ _REALTIME_MARKERS = frozenset({"asyncio", "netns", "vcan"})
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
+        if item.get_closest_marker("slow") is not None:
+            continue  # the slow tier is its own (-m slow), whatever clock it runs on
         if any(item.get_closest_marker(m) is not None for m in _REALTIME_MARKERS):
             item.add_marker(pytest.mark.realtime)
 
