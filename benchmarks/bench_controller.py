@@ -1,6 +1,6 @@
 """Micro-benchmark of the inertia-phase controller.
 
-Prints the design time (cold, uncached) and µs per :meth:`InertiaPhaseControl.step` (median and
+Prints the offline design time (cold, uncached), the runtime's design-file load time and µs per :meth:`InertiaPhaseControl.step` (median and
 p99) for the H∞ and PD variants, stepping the 1→2 reference shift on the linear model.
 
 Usage: ``python benchmarks/bench_controller.py [--steps N]``
@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from tcu_service.calibration import NOMINAL
-from tcu_service.control.design import design_inertia_controller
+from tcu_design.design import design_inertia_controller
+from tcu_service.control.designfile import load_design
 from tcu_service.control.inertia import InertiaPhaseControl
 from tcu_service.control.observer import OutputTorqueObserver
 
@@ -40,7 +41,7 @@ def bench_step(kind: str, steps: int) -> list[float]:
 
 
 def bench_observer(steps: int) -> list[float]:
-    obs = OutputTorqueObserver(NOMINAL, 0.01)
+    obs = OutputTorqueObserver.from_design(load_design(1, 2))
     obs.reset(30.0, 30.0, 900.0)
     times = []
     for k in range(steps):
@@ -67,6 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     design_inertia_controller(NOMINAL, 1, 2)
     print(f"design, cached: {(time.perf_counter() - t0) * 1e6:.1f} µs")
+    from tcu_service.control.designfile import _load_checked
+
+    _load_checked.cache_clear()
+    t0 = time.perf_counter()
+    load_design(1, 2)
+    print(f"runtime: load + check the 1->2 design file: {(time.perf_counter() - t0) * 1e3:.2f} ms")
     gc.collect()
     gc.disable()
     try:

@@ -1,4 +1,5 @@
-"""``tcu-service`` command line: ``run`` (the asyncio TCU on a CAN bus) and ``design`` (report).
+"""``tcu-service`` command line: ``run`` (the asyncio TCU on a CAN bus) and ``design`` (offline
+design report / ``--all``: regenerate the design files).
 
 Exit codes: 0 success, 1 the bus failed while running, 2 bad usage or the bus could not be opened.
 Interface and channel may also come from python-can's configuration (``can.rc``,
@@ -61,27 +62,27 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write the TCU's own timestamps (deadline, wake-up, step, each send, GC pauses) "
                           "as CSV on exit (timing analysis, tcu_bench.twoproc)")
 
-    design = sub.add_parser("design", help="H∞ loop-shaping design report",
-                            description="Inertia-phase H∞ loop-shaping design report (design.json, plot).")
-    try:
-        from tcu_service import design_report
-    except ImportError as exc:  # pragma: no cover - the design report is another module's job
-        design.set_defaults(_design_error=str(exc))
-    else:
-        design_report.add_arguments(design)
+    design = sub.add_parser("design", help="H∞ loop-shaping design report; --all regenerates the design files",
+                            description="Inertia-phase H∞ loop-shaping design report (design.json, plot), "
+                                        "or with --all: design every upshift and write the design files "
+                                        "the TCU loads at start-up.")
+    design.add_argument("--shift", metavar="N-M", help="upshift to report (1-2|2-3|3-4|4-5|5-6; default 1-2)")
+    design.add_argument("--json", dest="json_file", metavar="FILE", help="write design.json here")
+    design.add_argument("--plot", dest="plot_file", metavar="FILE", help="write the design plot (PNG/PDF/SVG) here")
+    design.add_argument("--all", dest="all_pairs", action="store_true",
+                        help="design every upshift and write the design files (default: into the package)")
+    design.add_argument("--out-dir", metavar="DIR", help="with --all: write the design files here instead")
+    design.add_argument("--ts", type=_positive, default=0.01, help=argparse.SUPPRESS)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command == "design":
-        if getattr(args, "_design_error", None):
-            print(f"tcu-service design: unavailable: {args._design_error}", file=sys.stderr)
-            return 2
-        from tcu_service import design_report
+    if args.command == "design":  # the offline design package, imported only for this command
+        from tcu_design.cli import design_command
 
-        return int(design_report.run(args))
+        return design_command(args.shift, args.json_file, args.plot_file, args.all_pairs, args.out_dir, args.ts)
     if args.rt_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))

@@ -37,13 +37,12 @@ and slew-limits it). Only power-on upshifts n → n+1 (n = 1..5) are built; anyt
 
 from __future__ import annotations
 
-import copy
-import functools
 import math
 from dataclasses import dataclass, replace
 
 from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
 from tcu_service.control.clutchmap import ClutchMap
+from tcu_service.control.designfile import load_designs
 from tcu_service.control.inertia import InertiaPhaseControl
 from tcu_service.control.observer import OutputTorqueObserver
 from tcu_service.reactions import ReactionLadder, Reactions
@@ -115,17 +114,6 @@ class CoreConfig:
     active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
 
 
-@functools.lru_cache(maxsize=4)
-def _observer_templates(cal: Calibration, ts_s: float) -> dict[int, OutputTorqueObserver]:
-    """Fresh observers per gear pair with every mode (None, from, to) computed (pole placement
-    costs 15–60 ms each: done once per calibration, copied per controller)."""
-    templates = {g: OutputTorqueObserver(cal, ts_s, g, g + 1) for g in range(1, GEAR_COUNT)}
-    for g, obs in templates.items():
-        for locked in (None, g, g + 1):
-            obs._mode(locked)  # noqa: SLF001 - warm the observer's own mode cache
-    return templates
-
-
 def _smooth(x: float) -> float:
     """Cosine blend 0 → 1 with zero slope at both ends."""
     x = min(1.0, max(0.0, x))
@@ -161,11 +149,11 @@ class TcuController:
         self.seq = ShiftSequencer(timing)
         self.clutch_map = ClutchMap(cal.clutch)
         ts = self.config.ts_s
-        # one observer per gear pair (its J_t), all modes precomputed so no cycle pays for it
-        self._observers = {g: copy.deepcopy(obs) for g, obs in _observer_templates(cal, ts).items()}
-        if self.mode is ControllerMode.HINF:  # fill the design cache (≈60 ms per shift)
-            for g in range(1, GEAR_COUNT):
-                InertiaPhaseControl(cal, g, g + 1, "hinf", self.ff_error, ts_s=ts)
+        # the offline design of every upshift (controller, PD gains, observer modes, feed-forward
+        # parameters), loaded and checked against the calibration now, not when a shift starts
+        self.designs = load_designs(cal, ts)
+        # one observer per gear pair (its J_t), every mode loaded, so no cycle pays for it
+        self._observers = {g: OutputTorqueObserver.from_design(d) for g, d in self.designs.items()}
         self.ipc: InertiaPhaseControl | None = None
         self._obs_pair: int | None = None
         self._torque_est = 0.0
@@ -445,6 +433,7 @@ class TcuController:
             duration = max(self.config.min_inertia_reference_s, target - self.config.inertia_time_lead_s)
             self.ipc = InertiaPhaseControl(self.cal, plan.from_gear, plan.to_gear, self.mode.kind,
                                            self.ff_error, ts_s=self.config.ts_s, duration_s=duration,
+                                           design=self.designs[plan.from_gear],
                                            torque_rise_fraction=self.config.inertia_torque_rise_fraction,
                                            torque_profile=self.config.inertia_torque_profile,
                                            torque_duration_s=max(duration, target))

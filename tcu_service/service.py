@@ -38,6 +38,7 @@ import can
 
 from tcu_service import carstate
 from hevcan.busfactory import BusOpenError, open_bus
+from tcu_service.control.designfile import DesignFileError
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
 
@@ -208,13 +209,20 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     loop = asyncio.get_running_loop()
     out = out if out is not None else sys.stderr
     stats = stats if stats is not None else ServiceStats()
+    if node is None:
+        try:
+            node = TcuNode(controller=controller, ff_error=ff_error)
+        except DesignFileError as exc:  # the design files are missing or stale: cannot start
+            print(f"tcu-service: error: {exc}", file=out)
+            if bus is not None:
+                bus.shutdown()
+            return EXIT_BUS_OPEN
     if bus is None:
         try:
             bus = open_bus(interface, channel)
         except BusOpenError as exc:
             print(f"tcu-service: error: {exc}", file=out)
             return EXIT_BUS_OPEN
-    node = node or TcuNode(controller=controller, ff_error=ff_error)
     stop = stop_event or asyncio.Event()
     failure: list[str] = []
     writer = None

@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 
 from tcu_service.calibration import NOMINAL
-from tcu_service.control.design import (
+from tcu_design.design import (
     closed_loop_A,
     crossover_frequencies,
     design_inertia_controller,
     spectral_radius,
 )
-from tcu_service.control.model import DrivelineParams, control_model, sampled_plant_with_delay
-from tcu_service.design_report import main as design_main
+from tcu_design.model import DrivelineParams, control_model, sampled_plant_with_delay
+from tcu_design.report import main as design_main
+from tcu_service.cli import main as tcu_service_main
 
 
 @pytest.fixture(scope="module")
@@ -156,6 +157,19 @@ def test_design_report_bad_shift_exits_2(capsys):
     assert design_main(["--shift", "1-3"]) == 2
     assert "invalid shift" in capsys.readouterr().err
     assert design_main(["--shift", "banana"]) == 2
+
+
+def test_tcu_service_design_command_reports_and_rejects_bad_usage(tmp_path, capsys):
+    jf = tmp_path / "d45.json"
+    assert tcu_service_main(["design", "--shift", "4-5", "--json", str(jf)]) == 0
+    assert json.loads(jf.read_text())["shift"] == "4-5"
+    capsys.readouterr()
+    assert tcu_service_main(["design", "--shift", "1-3"]) == 2
+    err = capsys.readouterr().err
+    assert "invalid shift" in err and len(err.strip().splitlines()) == 1
+    assert tcu_service_main(["design", "--all", "--shift", "2-3"]) == 2
+    assert tcu_service_main(["design", "--out-dir", str(tmp_path)]) == 2
+    assert "--all" in capsys.readouterr().err
 
 
 def test_design_report_other_shift(tmp_path):

@@ -12,13 +12,14 @@ import scipy.linalg as sla
 
 from tcu_service.calibration import NOMINAL, ClutchMapCalibration
 from tcu_service.control.clutchmap import ClutchMap
-from tcu_service.control.design import design_inertia_controller
+from tcu_design.design import design_inertia_controller
+from tcu_design.linear_sim import simulate_inertia_phase
+from tcu_design.model import DrivelineParams, control_model
+from tcu_design.observer import design_observer
+from tcu_design.pd import default_pd_gains
 from tcu_service.control.feedforward import FeedForward
 from tcu_service.control.inertia import InertiaPhaseControl
-from tcu_service.control.linear_sim import simulate_inertia_phase
-from tcu_service.control.model import DrivelineParams, control_model
-from tcu_service.control.observer import OutputTorqueObserver
-from tcu_service.control.pd import DecentralisedPD, default_pd_gains
+from tcu_service.control.pd import DecentralisedPD
 from tcu_service.control.reference import InertiaReference
 from tcu_service.control.runtime import DiscreteController
 
@@ -205,7 +206,7 @@ def _simulate_shaft(obs, j_o, tau_true, tau_given, road_true, road_given, n_step
 
 
 def test_observer_converges_unbiased_with_clutch_torque_error():
-    obs = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs = design_observer(NOMINAL, 0.01, 1, 2)
     assert 60.0 <= obs.bandwidth_rad_s <= 100.0
     j_t = NOMINAL.transmission_inertia_kg_m2(1, 2)
     i2 = NOMINAL.overall_ratio(2)
@@ -216,7 +217,7 @@ def test_observer_converges_unbiased_with_clutch_torque_error():
     err = res[:, 1] - res[:, 0]
     assert np.max(np.abs(err[60:])) < 0.03 * 1000.0  # within 3 % of ~900 N·m after 0.6 s
     # constant torque: steady state unbiased
-    obs2 = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs2 = design_observer(NOMINAL, 0.01, 1, 2)
     obs2.reset(30.0, 30.0, 500.0)
     res2, _ = _simulate_shaft(obs2, j_t, lambda i: i2 * 100.0, lambda i: 0.7 * i2 * 100.0, 50.0, 50.0, 150)
     assert res2[-1, 1] == pytest.approx(res2[-1, 0], rel=2e-3)
@@ -226,7 +227,7 @@ def test_observer_converges_unbiased_with_clutch_torque_error():
 
 
 def test_observer_locked_mode_estimates_road_load_then_keeps_it():
-    obs = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs = design_observer(NOMINAL, 0.01, 1, 2)
     i2 = NOMINAL.overall_ratio(2)
     j_eff = NOMINAL.transmission_inertia_kg_m2(1, 2) + i2**2 * NOMINAL.input_inertia_kg_m2
     obs.reset(30.0, 30.0, 0.0)
@@ -245,7 +246,7 @@ def test_observer_freezes_settled_mean_of_road_load_correction():
     j_eff = NOMINAL.transmission_inertia_kg_m2(1, 2) + i2**2 * NOMINAL.input_inertia_kg_m2
     j_t = NOMINAL.transmission_inertia_kg_m2(1, 2)
     # 1) wheel speed quantised as on CAN (0.03125 km/h): single samples of d are noisy
-    obs = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs = design_observer(NOMINAL, 0.01, 1, 2)
     obs.reset(30.0, 30.0, 0.0)
     q = 0.03125 / 3.6 / NOMINAL.wheel_radius_m
     _, x = _simulate_shaft(obs, j_eff, lambda i: i2 * 80.0, lambda i: i2 * 80.0, 250.0, 100.0, 120,
@@ -255,7 +256,7 @@ def test_observer_freezes_settled_mean_of_road_load_correction():
     assert obs.frozen_other == pytest.approx(mean)
     assert abs(mean + 150.0) < 10.0  # the true correction (road load 250 vs 100 believed)
     # 2) torque-phase samples (adapt=False) with a wrong τ move d but not the frozen value
-    obs = OutputTorqueObserver(NOMINAL, 0.01, 1, 2)
+    obs = design_observer(NOMINAL, 0.01, 1, 2)
     obs.reset(30.0, 30.0, 0.0)
     _, x = _simulate_shaft(obs, j_eff, lambda i: i2 * 80.0, lambda i: i2 * 80.0, 250.0, 100.0, 150, locked_gear=2)
     settled = obs.wheel_correction_nm

@@ -9,7 +9,7 @@ import control
 import numpy as np
 import pytest
 
-from tcu_service.control.ncfsyn import loop_shaping_norm, ncfsyn, normalized_coprime_gamma_min
+from tcu_design.ncfsyn import loop_shaping_norm, ncfsyn, normalized_coprime_gamma_min
 
 DATA = Path(__file__).parent / "data" / "slicot"
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from tcu_service.control.model import DrivelineParams
+from tcu_service.control.driveline import DrivelineParams
 from tcu_service.control.reference import ReferenceSample
 
 __all__ = ["FeedForward"]

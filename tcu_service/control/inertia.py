@@ -6,8 +6,10 @@ converts the input-torque command to a motor request (``T_m = T_in − T_e,actua
 torque to a position with :class:`tcu_service.control.clutchmap.ClutchMap`. Time is an argument.
 
 Feedback convention: ``u = u_ff + K (r − y)``, ``y = (ω_s, T̂_o)``, ``u = (T_in, T_c,on)``;
-``K`` is :attr:`tcu_service.control.design.InertiaDesign.K` (negative feedback) or the decentralised
-PD of :mod:`tcu_service.control.pd`. Commands are saturated per step to
+``K`` is the H∞ controller of the gear pair's design file (``hinf.A … hinf.D``, made by
+:func:`tcu_design.design.design_inertia_controller`; negative feedback) or the decentralised PD of
+:mod:`tcu_service.control.pd` (gains ``pd.*`` of the same file). The feed-forward uses the file's
+``driveline.*`` parameters. Commands are saturated per step to
 ``T_in ∈ [input_torque_min, input_torque_max]``, ``T_c,on ∈ [0, clutch_capacity]`` with anti-windup.
 
 End of the phase (``done``): slip (signed; it falls from positive values) below
@@ -29,14 +31,14 @@ from typing import Literal
 import numpy as np
 
 from tcu_service.calibration import Calibration
-from tcu_service.control.design import design_inertia_controller
+from tcu_service.control.designfile import GearPairDesign, load_design
+from tcu_service.control.driveline import DrivelineParams, validate_gear_pair
 from tcu_service.control.feedforward import FeedForward
-from tcu_service.control.model import DrivelineParams, validate_gear_pair
-from tcu_service.control.pd import DecentralisedPD, default_pd_gains
+from tcu_service.control.pd import DecentralisedPD, PDGains
 from tcu_service.control.reference import InertiaReference
 from tcu_service.control.runtime import DiscreteController
 
-__all__ = ["InertiaCommand", "InertiaPhaseControl", "LOCKUP_SLIP_RAD_S"]
+__all__ = ["LOCKUP_SLIP_RAD_S", "InertiaCommand", "InertiaPhaseControl", "driveline_params"]
 
 LOCKUP_SLIP_RAD_S = 10.0 * 2.0 * math.pi / 60.0
 
@@ -69,6 +71,13 @@ class InertiaCommand:
     timed_out: bool = False
 
 
+def driveline_params(design: GearPairDesign) -> DrivelineParams:
+    """The nominal driveline parameters a design was made for (``driveline.*``)."""
+    return DrivelineParams(
+        **{f: float(design.param(f"driveline.{f}")) for f in ("j_in", "j_t", "j_v", "k_o", "c_o", "i_off", "i_on")},
+        from_gear=design.from_gear, to_gear=design.to_gear)
+
+
 class InertiaPhaseControl:
     """Composite inertia-phase controller for one upshift.
 
@@ -98,6 +107,9 @@ class InertiaPhaseControl:
     ff_preview_s : float, optional
         The feed-forward uses the references this far ahead (default ``1.5 Ts``: one sample of CAN
         delay plus half the zero-order hold), so it arrives at the driveline in time.
+    design : GearPairDesign, optional
+        The gear pair's design (default: :func:`load_design` of the shipped design file, checked
+        against ``cal``; :class:`DesignFileError` if it is missing or stale).
     """
 
     def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
@@ -106,7 +118,7 @@ class InertiaPhaseControl:
                  lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S, lockup_slip_rate_rad_s2: float = 150.0,
                  timeout_s: float = 0.25, ff_preview_s: float | None = None,
                  torque_profile: str = "quintic", torque_duration_s: float | None = None,
-                 landing_fraction: float = 0.1) -> None:
+                 landing_fraction: float = 0.1, design: GearPairDesign | None = None) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -125,15 +137,20 @@ class InertiaPhaseControl:
         self.timeout_s = float(timeout_s)
         self.landing_accept_factor = 3.0
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
-        self.params = DrivelineParams.from_calibration(cal, from_gear, to_gear)
+        if design is None:
+            design = load_design(from_gear, to_gear, cal, self.ts_s)
+        elif (design.from_gear, design.to_gear) != (from_gear, to_gear) or design.ts_s != self.ts_s:
+            raise ValueError(f"design {design.label} at Ts = {design.ts_s} s does not fit the "
+                             f"{from_gear}->{to_gear} shift at Ts = {self.ts_s} s")
+        self.design = design
+        self.params = driveline_params(design)
         self.ff = FeedForward(self.params, ff_error)
         if kind == "hinf":
-            self.design = design_inertia_controller(cal, from_gear, to_gear, self.ts_s)
-            self.fb: DiscreteController | DecentralisedPD = DiscreteController(
-                self.design.K, antiwindup_gain=self.design.antiwindup_gain)
+            self.fb: DiscreteController | DecentralisedPD = DiscreteController.from_matrices(
+                design.array("hinf.A"), design.array("hinf.B"), design.array("hinf.C"),
+                design.array("hinf.D"), self.ts_s, antiwindup_gain=design.array("hinf.antiwindup_L"))
         else:
-            self.design = None
-            self.fb = DecentralisedPD(default_pd_gains(self.params), self.ts_s)
+            self.fb = DecentralisedPD(PDGains.from_design(design), self.ts_s)
         self.reference: InertiaReference | None = None
         self.t0 = 0.0
         self.road_load_nm = 0.0

@@ -24,7 +24,8 @@ e.g. the torque phase, are left out). One sample of ``d`` carries the wheel-spee
 noise (σ ≈ 35 N·m at 10 ms): frozen as it was, it offset ``T̂_o`` by up to ≈ 55 N·m for the whole
 inertia phase (upshift_2_3: +55 N·m frozen, true correction 0).
 
-Discrete (ZOH at ``Ts``) current-estimator form; poles placed at continuous −60, −70, −80, −90 rad/s
+Discrete (ZOH at ``Ts``) current-estimator form (matrices made offline by
+:mod:`tcu_design.observer`, loaded from the design files); poles placed at continuous −60, −70, −80, −90 rad/s
 (``z = e^{pTs}``): **observer bandwidth 60 rad/s** (slowest error mode), above the 10 rad/s torque
 loop and ≈ the 75 rad/s shaft mode, below Nyquist (314 rad/s). Noise: with the CAN resolutions
 (wheel speed 0.03125 km/h ≈ 0.029 rad/s, shaft speed 0.25 rpm / ratio) modelled as uniform
@@ -35,45 +36,50 @@ slowest pole: σ ≈ 12 N·m).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.linalg as sla
-import scipy.signal
 
-from tcu_service.calibration import Calibration
+if TYPE_CHECKING:
+    from tcu_service.control.designfile import GearPairDesign
 
-__all__ = ["OutputTorqueObserver", "OBSERVER_POLES_RAD_S"]
+__all__ = ["OBSERVER_POLES_RAD_S", "ObserverMode", "OutputTorqueObserver", "mode_name"]
 
 OBSERVER_POLES_RAD_S = (-60.0, -70.0, -80.0, -90.0)
 
 
-class _Mode:
-    """Discrete observer matrices for one configuration (inertia, disturbance location)."""
+def mode_name(locked_gear: int | None) -> str:
+    """Name of an observer mode in a design file: ``slipping`` or ``locked_<gear>``."""
+    return "slipping" if locked_gear is None else f"locked_{locked_gear}"
 
-    def __init__(self, j_o: float, j_v: float, k: float, c: float, ts: float, wheel_side: bool,
-                 poles: tuple[float, ...]) -> None:
-        A = np.array([
-            [-c / j_o, c / j_o, -k / j_o, 0.0 if wheel_side else 1.0 / j_o],
-            [c / j_v, -c / j_v, k / j_v, 1.0 / j_v if wheel_side else 0.0],
-            [1.0, -1.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0],
-        ])
-        # inputs: tau (into output shaft), T_load, frozen other disturbance (at the other side)
-        B = np.array([
-            [1.0 / j_o, 0.0, 1.0 / j_o if wheel_side else 0.0],
-            [0.0, -1.0 / j_v, 0.0 if wheel_side else 1.0 / j_v],
-            [0.0, 0.0, 0.0],
-            [0.0, 0.0, 0.0],
-        ])
-        n = 4
-        M = sla.expm(np.block([[A, B], [np.zeros((3, n + 3))]]) * ts)
-        self.Ad = M[:n, :n]
-        self.Bd = M[:n, n:]
-        self.C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
-        zp = np.exp(np.asarray(poles) * ts)
-        # (YT iterations only improve robustness of the placement; 8 are plenty here)
-        Lp = scipy.signal.place_poles(self.Ad.T, self.C.T, zp, maxiter=8).gain_matrix.T  # Ad - Lp C has zp
-        self.L = np.linalg.solve(self.Ad, Lp)  # current form: error dynamics (I - L C) Ad ~ Ad - Lp C
-        self.k, self.c = k, c
+
+@dataclass(frozen=True, eq=False)
+class ObserverMode:
+    """Discrete observer matrices of one configuration (inertia, disturbance location).
+
+    Made offline (:func:`tcu_design.observer.observer_mode`: ZOH of the model, pole placement) and
+    carried in the design files.
+
+    Attributes
+    ----------
+    Ad : numpy.ndarray, shape (4, 4)
+    Bd : numpy.ndarray, shape (4, 3)
+        Inputs ``(τ, T_load, frozen other-side disturbance)``.
+    C : numpy.ndarray, shape (2, 4)
+    L : numpy.ndarray, shape (4, 2)
+        Current-estimator gain: error dynamics ``(I − L C) Ad``.
+    k, c : float
+        Shaft stiffness (N·m/rad) and damping (N·m·s/rad) of ``T_o = k θ + c (ω_o − ω_w)``.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    L: np.ndarray
+    k: float
+    c: float
 
 
 class OutputTorqueObserver:
@@ -81,30 +87,32 @@ class OutputTorqueObserver:
 
     Parameters
     ----------
-    cal : Calibration
-        Nominal parameters (``J_t`` of the gear pair, ``J_v``, ``k_o``, ``c_o``, ``J_in``).
+    modes : Mapping[int | None, ObserverMode]
+        Matrices per mode: ``None`` while the on-coming clutch slips, the engaged gear while
+        locked (for a gear pair n → n+1: ``None``, ``n``, ``n+1``).
     ts_s : float
-        Sample time (s).
-    from_gear, to_gear : int
-        Gear pair whose shafts make up ``J_t`` (default the 1→2 shift).
+        Sample time (s) the modes were made for.
     poles_rad_s : tuple of float
-        Continuous-equivalent observer poles (rad/s).
+        Continuous-equivalent observer poles the modes were placed at (rad/s).
+    correction_tau_s, correction_settle_samples
+        Running mean of the locked-mode correction (see the module docstring).
 
     Notes
     -----
-    Call :meth:`update` once per sample with SI inputs; it returns ``T̂_o`` (N·m).
+    Call :meth:`update` once per sample with SI inputs; it returns ``T̂_o`` (N·m). The runtime
+    builds it with :meth:`from_design`; :func:`tcu_design.observer.design_observer` designs one.
     """
 
-    def __init__(self, cal: Calibration, ts_s: float, from_gear: int = 1, to_gear: int = 2,
+    def __init__(self, modes: Mapping[int | None, ObserverMode], ts_s: float,
                  poles_rad_s: tuple[float, ...] = OBSERVER_POLES_RAD_S,
                  correction_tau_s: float = 0.3, correction_settle_samples: int = 10) -> None:
         if not ts_s > 0:
             raise ValueError(f"ts_s must be > 0, got {ts_s}")
-        self.cal = cal
+        if None not in modes:
+            raise ValueError("the observer needs the slipping mode (key None)")
         self.ts_s = float(ts_s)
         self.poles_rad_s = tuple(poles_rad_s)
-        self.j_t = cal.transmission_inertia_kg_m2(from_gear, to_gear)
-        self._modes: dict[int | None, _Mode] = {}
+        self._modes: dict[int | None, ObserverMode] = dict(modes)
         self.z = np.zeros(4)
         self.frozen_other = 0.0  # wheel-side (road-load) correction while slipping, frozen (N·m)
         self._mode_key: int | None = None
@@ -114,28 +122,35 @@ class OutputTorqueObserver:
         self._corr_n = 0  # samples in that mean
         self._since_switch = 0  # locked samples since the last reset / mode switch
 
-    def warm_up(self, *locked_gears: int | None) -> None:
-        """Precompute the observer matrices of the given modes (``None`` = slipping) outside the
-        real-time loop (each costs a pole placement, a few ms)."""
-        for g in locked_gears or (None,):
-            self._mode(g)
+    @classmethod
+    def from_design(cls, design: GearPairDesign, **kwargs: float) -> OutputTorqueObserver:
+        """Observer of a gear pair from its design file (``observer.*``; numpy only)."""
+        k = float(design.param("observer.shaft_stiffness_nm_rad"))
+        c = float(design.param("observer.shaft_damping_nm_s_rad"))
+        modes: dict[int | None, ObserverMode] = {}
+        for key in (None, design.from_gear, design.to_gear):
+            name = f"observer.{mode_name(key)}"
+            modes[key] = ObserverMode(design.array(f"{name}.Ad"), design.array(f"{name}.Bd"),
+                                      design.array(f"{name}.C"), design.array(f"{name}.L"), k, c)
+        poles = tuple(float(p) for p in design.param("observer.poles_rad_s"))
+        return cls(modes, design.ts_s, poles, **kwargs)
+
+    @property
+    def modes(self) -> Mapping[int | None, ObserverMode]:
+        """The observer's modes (read-only view)."""
+        return dict(self._modes)
 
     @property
     def bandwidth_rad_s(self) -> float:
         """Slowest observer error mode (rad/s)."""
         return float(min(abs(p) for p in self.poles_rad_s))
 
-    def _mode(self, locked_gear: int | None) -> _Mode:
-        if locked_gear not in self._modes:
-            cal = self.cal
-            if locked_gear is None:
-                j_o, wheel_side = self.j_t, False
-            else:
-                j_o = self.j_t + cal.overall_ratio(locked_gear) ** 2 * cal.input_inertia_kg_m2
-                wheel_side = True
-            self._modes[locked_gear] = _Mode(j_o, cal.vehicle_inertia_kg_m2, cal.shaft_stiffness_nm_rad,
-                                             cal.shaft_damping_nm_s_rad, self.ts_s, wheel_side, self.poles_rad_s)
-        return self._modes[locked_gear]
+    def _mode(self, locked_gear: int | None) -> ObserverMode:
+        try:
+            return self._modes[locked_gear]
+        except KeyError:
+            raise ValueError(f"observer has no mode for locked gear {locked_gear} "
+                             f"(modes: {sorted(map(mode_name, self._modes))})") from None
 
     def reset(self, omega_o_rad_s: float, omega_w_rad_s: float, output_torque_nm: float = 0.0,
               disturbance_nm: float = 0.0) -> None:

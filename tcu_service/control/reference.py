@@ -20,7 +20,7 @@ Output-shaft torque: ``T_o,ref = T_o0 + (T_end − T_o0) S₅(x) + β T_o0 sin²
 smoothstep ``S₅`` — it rises in the first half (the hump ``β``) and falls back in the second to
 ``T_end``, the torque the driveline will carry *after* lock-up (seed: "to avoid lock-up shock").
 ``T_end`` defaults to ``T_o0``; the caller passes the predicted post-lock torque
-(:func:`tcu_service.control.model.post_lock_output_torque_nm`).
+(:meth:`tcu_service.control.driveline.DrivelineParams.post_lock_output_torque_nm`).
 
 For ``τ ≥ T`` the torque holds ``T_end`` and the soft landing continues towards ``−δ``; for
 ``τ < 0`` the references hold their start values.

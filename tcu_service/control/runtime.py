@@ -19,38 +19,58 @@ equals the requested value exactly, and among those states the one closest to a 
 
 from __future__ import annotations
 
-import control
+from typing import Any, Protocol
+
 import numpy as np
 import scipy.linalg as sla
 
-__all__ = ["DiscreteController"]
+__all__ = ["DiscreteController", "StateSpaceLike"]
+
+
+class StateSpaceLike(Protocol):
+    """Anything with discrete state-space matrices and a sample time (e.g. ``control.StateSpace``)."""
+
+    A: Any
+    B: Any
+    C: Any
+    D: Any
+    dt: Any
 
 
 class DiscreteController:
-    """Stepper for a discrete ``control.StateSpace`` controller (pure: no clock, no I/O).
+    """Stepper for a discrete state-space controller (pure: no clock, no I/O).
 
     Parameters
     ----------
-    K : control.StateSpace
-        Discrete controller, inputs = errors, outputs = feedback commands (SI units of the plant).
+    K : StateSpaceLike
+        Discrete controller (``A, B, C, D`` and ``dt > 0``; a discrete ``control.StateSpace``
+        qualifies), inputs = errors, outputs = feedback commands (SI units of the plant).
     antiwindup_gain : numpy.ndarray, optional
-        ``L`` (n×m); default: Kalman predictor gain making ``A − L C`` Schur stable.
+        ``L`` (n×m); default: Kalman predictor gain making ``A − L C`` Schur stable (a Riccati
+        solve: the design files carry it precomputed, see :meth:`from_matrices`).
     """
 
-    def __init__(self, K: control.StateSpace, antiwindup_gain: np.ndarray | None = None) -> None:
-        if not control.isdtime(K, strict=True):
-            raise ValueError("DiscreteController needs a discrete-time controller")
+    def __init__(self, K: StateSpaceLike, antiwindup_gain: np.ndarray | None = None) -> None:
+        dt = getattr(K, "dt", None)
+        if dt is None or dt is True or not float(dt) > 0:
+            raise ValueError("DiscreteController needs a discrete-time controller with a sample time")
         self.A = np.asarray(K.A, dtype=float)
         self.B = np.asarray(K.B, dtype=float)
         self.C = np.asarray(K.C, dtype=float)
         self.D = np.asarray(K.D, dtype=float)
-        self.dt = float(K.dt)
+        self.dt = float(dt)
         self.n, self.ninputs, self.noutputs = self.A.shape[0], self.B.shape[1], self.C.shape[0]
         if antiwindup_gain is None:
             antiwindup_gain = self._default_aw_gain()
         self.L = np.array(antiwindup_gain, dtype=float).reshape(self.n, self.noutputs)
         self.x = np.zeros(self.n)
         self.saturated = np.zeros(self.noutputs, dtype=bool)
+
+    @classmethod
+    def from_matrices(cls, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float,
+                      antiwindup_gain: np.ndarray | None = None) -> DiscreteController:
+        """Controller from plain matrices (as loaded from a design file) and sample time (s)."""
+        return cls(_Matrices(A, B, C, D, dt_s), antiwindup_gain)
 
     def _default_aw_gain(self) -> np.ndarray:
         if self.n == 0:
@@ -127,3 +147,12 @@ class DiscreteController:
         self.saturated = dv != 0.0
         self.x = self.A @ self.x + self.B @ e + self.L @ dv
         return u
+
+
+class _Matrices:
+    """Minimal :class:`StateSpaceLike` record."""
+
+    __slots__ = ("A", "B", "C", "D", "dt")
+
+    def __init__(self, A: Any, B: Any, C: Any, D: Any, dt: float) -> None:
+        self.A, self.B, self.C, self.D, self.dt = A, B, C, D, dt

@@ -1,8 +1,9 @@
-"""``tcu-service design``: the inertia-phase loop-shaping design report (DESIGN §6.4).
+"""The inertia-phase loop-shaping design report of ``tcu-service design`` (docs/DESIGN.md §6.4).
 
 Usage::
 
     tcu-service design [--shift 1-2|2-3|3-4|4-5|5-6] [--json FILE] [--plot FILE]
+    python -m tcu_design.report [same options]
 
 Prints a short summary (γ_min, γ, ε, worst-corner spectral radius, crossover per loop); ``--json``
 writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``plant``/``W1``/``Ks``/
@@ -10,8 +11,8 @@ writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``pla
 crossovers); ``--plot`` writes singular values of ``G``, ``G_s`` and the loop gain ``G K`` and the
 closed-loop step responses of both channels (matplotlib, Agg). Exit 0 on success, 2 on bad usage.
 
-The lead wires :func:`add_arguments` / :func:`run` in as the ``design`` subcommand of the
-``tcu-service`` console script; :func:`main` is a standalone entry point.
+:func:`report` takes plain arguments (the ``tcu-service design`` command calls it through
+:func:`tcu_design.cli.design_command`); :func:`main` is a standalone entry point.
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ import control
 import numpy as np
 
 from tcu_service.calibration import NOMINAL, Calibration
-from tcu_service.control.design import InertiaDesign, crossover_frequencies, design_inertia_controller
+from tcu_design.design import InertiaDesign, crossover_frequencies, design_inertia_controller
 
-__all__ = ["add_arguments", "run", "main", "design_to_json", "parse_shift"]
+__all__ = ["add_arguments", "report", "run", "main", "design_to_json", "parse_shift", "SHIFT_CHOICES"]
 
 SHIFT_CHOICES = ("1-2", "2-3", "3-4", "4-5", "5-6")
 
@@ -97,7 +98,7 @@ def _plot(design: InertiaDesign, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tcu_service.control.model import control_model
+    from tcu_design.model import control_model
 
     ts = design.ts_s
     w = np.logspace(-1, np.log10(np.pi / ts * 0.999), 600)
@@ -151,10 +152,22 @@ def _plot(design: InertiaDesign, path: str) -> None:
 
 
 def run(args: argparse.Namespace, cal: Calibration = NOMINAL) -> int:
-    """Run the design report for parsed ``args``; returns the exit code."""
-    from_gear, to_gear = args.shift
+    """Run the design report for parsed ``args`` (:func:`add_arguments`); returns the exit code."""
+    return report(args.shift, args.json_file, args.plot_file, float(getattr(args, "ts", 0.01)), cal)
+
+
+def report(shift: tuple[int, int] = (1, 2), json_file: str | None = None, plot_file: str | None = None,
+           ts_s: float = 0.01, cal: Calibration = NOMINAL) -> int:
+    """Print the design summary of one upshift, optionally write ``design.json`` and the plot.
+
+    Returns
+    -------
+    int
+        Exit code: 0, or 2 for a shift or sample time the design rejects.
+    """
+    from_gear, to_gear = shift
     try:
-        design = design_inertia_controller(cal, from_gear, to_gear, float(getattr(args, "ts", 0.01)))
+        design = design_inertia_controller(cal, from_gear, to_gear, float(ts_s))
     except ValueError as exc:
         print(f"tcu-service design: error: {exc}", file=sys.stderr)
         return 2
@@ -169,18 +182,18 @@ def run(args: argparse.Namespace, cal: Calibration = NOMINAL) -> int:
           f"{st['worst_spectral_radius']:.4f}")
     print(f"  crossover: slip/motor loop {cr['slip']:.1f} rad/s, torque/clutch loop {cr['torque']:.1f} rad/s")
     print(f"  controller: {design.K.nstates} states, feedback '{design.feedback}' (u = K (r - y))")
-    if args.json_file:
-        with open(args.json_file, "w", encoding="utf-8") as fh:
+    if json_file:
+        with open(json_file, "w", encoding="utf-8") as fh:
             json.dump(data, fh, indent=1)
-        print(f"  wrote {args.json_file}")
-    if args.plot_file:
-        _plot(design, args.plot_file)
-        print(f"  wrote {args.plot_file}")
+        print(f"  wrote {json_file}")
+    if plot_file:
+        _plot(design, plot_file)
+        print(f"  wrote {plot_file}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Standalone entry point: ``python -m tcu_service.design_report [options]``."""
+    """Standalone entry point: ``python -m tcu_design.report [options]``."""
     parser = argparse.ArgumentParser(prog="tcu-service design", description=__doc__.split("\n\n")[0])
     add_arguments(parser)
     try:

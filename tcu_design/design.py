@@ -1,6 +1,6 @@
 """Inertia-phase H∞ loop-shaping design at 10 ms (DESIGN §3.2), per upshift.
 
-Design plant: the control-oriented model (:mod:`tcu_service.control.model`) sampled with ZOH at
+Design plant: the control-oriented model (:mod:`tcu_design.model`) sampled with ZOH at
 ``Ts`` plus one sample of CAN transport delay on both inputs. Pre-compensator::
 
     W1(s) = G_lf(s)⁻¹ · diag(ω_m/s · (s + z_m)/s,  ω_c/s)
@@ -16,7 +16,7 @@ crossover of the torque loop well below ``ω_c``: ``ω_c`` = 10 rad/s gave only 
 (:func:`crossover_frequencies`); 17.5 rad/s gives the seed's 10 rad/s (10.0 on 1→2, 10.1 on 2→3)
 with γ and the corner spectral radii unchanged (see docs/RESULTS.md §6).
 ``W1`` is discretised with ZOH, ``W2 = I``; the synthesis is discrete
-(:func:`tcu_service.control.ncfsyn.ncfsyn`, factor 1.1).
+(:func:`tcu_design.ncfsyn.ncfsyn`, factor 1.1).
 
 Feedback convention of the final controller: ``K = −W1 Ks W2`` is stored for **negative feedback**,
 ``u_fb = K (r − y)`` with ``y = (ω_s, T_o)`` and ``u = (T_in, T_c,on)``; this is the same loop as
@@ -33,8 +33,8 @@ import control
 import numpy as np
 
 from tcu_service.calibration import Calibration
-from tcu_service.control.model import DrivelineParams, sampled_plant_with_delay, validate_gear_pair
-from tcu_service.control.ncfsyn import NcfsynResult, ncfsyn
+from tcu_design.model import DrivelineParams, sampled_plant_with_delay, validate_gear_pair
+from tcu_design.ncfsyn import NcfsynResult, ncfsyn
 
 __all__ = [
     "CornerResult",

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from tcu_service.control.inertia import InertiaPhaseControl
-from tcu_service.control.model import DrivelineParams, control_model
+from tcu_design.model import DrivelineParams, control_model
 
 __all__ = ["ShiftResult", "simulate_inertia_phase"]
 
