@@ -36,8 +36,8 @@ Inertia phase
 
 Vehicle jerk ``peak_jerk_m_s3``
     ``vehicle_accel_m_s2`` low-passed by a 2nd-order Butterworth at 10 Hz applied forward and
-    backward (``scipy.signal.filtfilt``: zero phase, effective 4th order, −6 dB at 10 Hz), then
-    differentiated (``numpy.gradient``). Peak of ``|jerk|`` over the *analysis window*
+    backward (:func:`tcu_bench.dsp.filtfilt`, the numpy twin of ``scipy.signal.filtfilt``: zero
+    phase, effective 4th order, −6 dB at 10 Hz), then differentiated (``numpy.gradient``). Peak of ``|jerk|`` over the *analysis window*
     ``[t_shift, t_lock + 1 s]`` (clipped to the trace; to the trace end without lock-up).
 
 ``vdv_m_s1_75``
@@ -98,7 +98,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import signal
+
+from tcu_bench import dsp
 
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 
@@ -234,9 +235,9 @@ def jerk(t: np.ndarray, accel: np.ndarray) -> np.ndarray:
     then differentiated."""
     dt = sample_time(t)
     fs = 1.0 / dt
-    b, a = signal.butter(JERK_FILTER_ORDER, JERK_CUTOFF_HZ, btype="low", fs=fs)
+    b, a = dsp.butter_lowpass(JERK_FILTER_ORDER, JERK_CUTOFF_HZ, fs)
     padlen = min(3 * max(len(a), len(b)), len(accel) - 1)
-    filtered = signal.filtfilt(b, a, accel, padlen=padlen)
+    filtered = dsp.filtfilt(b, a, accel, padlen=padlen)
     return np.gradient(filtered, dt)
 
 
@@ -261,9 +262,9 @@ def wd_weight(t: np.ndarray, accel: np.ndarray) -> np.ndarray:
     """``accel`` frequency-weighted with W_d (bilinear discretisation, causal)."""
     fs = 1.0 / sample_time(t)
     num, den = wd_weighting_analog()
-    b, a = signal.bilinear(num, den, fs=fs)
-    zi = signal.lfilter_zi(b, a) * accel[0]
-    out, _ = signal.lfilter(b, a, accel, zi=zi)
+    b, a = dsp.bilinear(num, den, fs)
+    zi = dsp.lfilter_zi(b, a) * accel[0]
+    out, _ = dsp.lfilter(b, a, accel, zi=zi)
     return out
 
 

@@ -252,3 +252,45 @@ def test_none_phase_before_first_status_is_not_a_shift():
     tr["shift_phase"][:100] = "NONE"
     out = kp(tr)
     assert out["t_shift_start_s"] == pytest.approx(T_SHIFT)
+
+
+@pytest.mark.parametrize("fs", [1000.0, 100.0, 333.3])
+def test_numpy_filters_match_scipy_signal(fs):
+    """tcu_bench.dsp stands in for scipy.signal in the KPIs (import time); same results."""
+    from tcu_bench import dsp
+
+    x = np.cumsum(np.random.default_rng(3).standard_normal(2000))
+    b, a = signal.butter(2, 10.0, btype="low", fs=fs)
+    b2, a2 = dsp.butter_lowpass(2, 10.0, fs)
+    np.testing.assert_allclose(b2, b, rtol=1e-12)
+    np.testing.assert_allclose(a2, a, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(dsp.filtfilt(b2, a2, x, padlen=9), signal.filtfilt(b, a, x, padlen=9),
+                               rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(dsp.filtfilt(b2, a2, x), signal.filtfilt(b, a, x), rtol=1e-12, atol=1e-9)
+    num, den = K.wd_weighting_analog()
+    bw, aw = signal.bilinear(num, den, fs=fs)
+    bw2, aw2 = dsp.bilinear(num, den, fs)
+    np.testing.assert_allclose(bw2, bw, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(aw2, aw, rtol=1e-12, atol=1e-15)
+    zi = signal.lfilter_zi(bw, aw)
+    np.testing.assert_allclose(dsp.lfilter_zi(bw2, aw2), zi, rtol=1e-10, atol=1e-12)
+    y, zf = signal.lfilter(bw, aw, x, zi=zi * x[0])
+    y2, zf2 = dsp.lfilter(bw2, aw2, x, zi * x[0])
+    np.testing.assert_allclose(y2, y, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(zf2, zf, rtol=1e-10, atol=1e-9)
+    y0, _ = signal.lfilter(bw, aw, x, zi=np.zeros(len(aw) - 1))
+    np.testing.assert_allclose(dsp.lfilter(bw2, aw2, x)[0], y0, rtol=1e-10, atol=1e-9)
+    with pytest.raises(ValueError):
+        dsp.butter_lowpass(2, fs, fs)
+    with pytest.raises(ValueError):
+        dsp.filtfilt(b2, a2, x[:5])
+
+
+def test_kpis_import_no_scipy():
+    import subprocess
+    import sys
+
+    code = "import sys, tcu_bench.kpis; print('scipy' in sys.modules)"
+    r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"
