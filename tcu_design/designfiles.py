@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg as sla
 
 from tcu_design.design import design_inertia_controller
 from tcu_design.model import model_hash
@@ -54,7 +55,7 @@ def build_design(cal: Calibration, from_gear: int, to_gear: int, ts_s: float = 0
     Returns
     -------
     GearPairDesign
-        Arrays ``hinf.{A,B,C,D,antiwindup_L}``, ``observer.<mode>.{Ad,Bd,C,L}``; parameters
+        Arrays ``hinf.{A,B,C,D,antiwindup_L,output_null_space}``, ``observer.<mode>.{Ad,Bd,C,L}``; parameters
         ``hinf.*`` figures, ``pd.*`` gains, ``observer.*``, ``driveline.*``.
     """
     params = DrivelineParams.from_calibration(cal, from_gear, to_gear)
@@ -63,6 +64,8 @@ def build_design(cal: Calibration, from_gear: int, to_gear: int, ts_s: float = 0
         "hinf.A": np.asarray(d.K.A, dtype=float), "hinf.B": np.asarray(d.K.B, dtype=float),
         "hinf.C": np.asarray(d.K.C, dtype=float), "hinf.D": np.asarray(d.K.D, dtype=float),
         "hinf.antiwindup_L": np.asarray(d.antiwindup_gain, dtype=float),
+        # the bumpless reset's constraint C x = target is solved in this basis (SciPy's SVD)
+        "hinf.output_null_space": np.asarray(sla.null_space(np.asarray(d.K.C, dtype=float)), dtype=float),
     }
     values: dict = {
         "hinf.feedback": "negative: u = u_ff + K (r - y), y = (slip rad/s, T_o N·m), u = (T_in, T_c_on) N·m",

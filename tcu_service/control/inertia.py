@@ -148,7 +148,8 @@ class InertiaPhaseControl:
         if kind == "hinf":
             self.fb: DiscreteController | DecentralisedPD = DiscreteController.from_matrices(
                 design.array("hinf.A"), design.array("hinf.B"), design.array("hinf.C"),
-                design.array("hinf.D"), self.ts_s, antiwindup_gain=design.array("hinf.antiwindup_L"))
+                design.array("hinf.D"), self.ts_s, antiwindup_gain=design.array("hinf.antiwindup_L"),
+                output_null_space=design.array("hinf.output_null_space"))
         else:
             self.fb = DecentralisedPD(PDGains.from_design(design), self.ts_s)
         self.reference: InertiaReference | None = None

@@ -22,7 +22,6 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import numpy as np
-import scipy.linalg as sla
 
 __all__ = ["DiscreteController", "StateSpaceLike"]
 
@@ -48,9 +47,13 @@ class DiscreteController:
     antiwindup_gain : numpy.ndarray, optional
         ``L`` (n×m); default: Kalman predictor gain making ``A − L C`` Schur stable (a Riccati
         solve: the design files carry it precomputed, see :meth:`from_matrices`).
+    output_null_space : numpy.ndarray, optional
+        Orthonormal basis of the null space of ``C`` used by :meth:`reset` (default: computed with
+        SciPy on the first reset; the design files carry it precomputed).
     """
 
-    def __init__(self, K: StateSpaceLike, antiwindup_gain: np.ndarray | None = None) -> None:
+    def __init__(self, K: StateSpaceLike, antiwindup_gain: np.ndarray | None = None,
+                 output_null_space: np.ndarray | None = None) -> None:
         dt = getattr(K, "dt", None)
         if dt is None or dt is True or not float(dt) > 0:
             raise ValueError("DiscreteController needs a discrete-time controller with a sample time")
@@ -63,18 +66,33 @@ class DiscreteController:
         if antiwindup_gain is None:
             antiwindup_gain = self._default_aw_gain()
         self.L = np.array(antiwindup_gain, dtype=float).reshape(self.n, self.noutputs)
+        self._null_space = None if output_null_space is None else np.asarray(output_null_space, dtype=float)
+        if self._null_space is not None and self._null_space.shape[0] != self.n:
+            raise ValueError(f"output_null_space needs {self.n} rows, got {self._null_space.shape[0]}")
         self.x = np.zeros(self.n)
         self.saturated = np.zeros(self.noutputs, dtype=bool)
 
     @classmethod
     def from_matrices(cls, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float,
-                      antiwindup_gain: np.ndarray | None = None) -> DiscreteController:
+                      antiwindup_gain: np.ndarray | None = None,
+                      output_null_space: np.ndarray | None = None) -> DiscreteController:
         """Controller from plain matrices (as loaded from a design file) and sample time (s)."""
-        return cls(_Matrices(A, B, C, D, dt_s), antiwindup_gain)
+        return cls(_Matrices(A, B, C, D, dt_s), antiwindup_gain, output_null_space)
+
+    @property
+    def output_null_space(self) -> np.ndarray:
+        """Orthonormal basis of the null space of ``C`` (n × (n − rank C))."""
+        if self._null_space is None:
+            import scipy.linalg as sla  # only when not given (the design files give it)
+
+            self._null_space = sla.null_space(self.C)
+        return self._null_space
 
     def _default_aw_gain(self) -> np.ndarray:
         if self.n == 0:
             return np.zeros((0, self.noutputs))
+        import scipy.linalg as sla  # a Riccati solve: only when no gain is given
+
         P = sla.solve_discrete_are(self.A.T, self.C.T, np.eye(self.n), np.eye(self.noutputs))
         L = self.A @ P @ self.C.T @ np.linalg.inv(np.eye(self.noutputs) + self.C @ P @ self.C.T)
         if np.max(np.abs(np.linalg.eigvals(self.A - L @ self.C))) >= 1.0:  # pragma: no cover
@@ -105,7 +123,7 @@ class DiscreteController:
         target = u0 - self.D @ e0
         # min ||(A - I) x + B e0||^2 + lam ||x||^2  s.t.  C x = target
         xp = np.linalg.lstsq(self.C, target, rcond=None)[0]
-        N = sla.null_space(self.C)
+        N = self.output_null_space
         if N.shape[1] == 0:
             self.x = xp
             return
