@@ -27,6 +27,9 @@ from . import kpis as K  # noqa: E402
 
 # deterministic PNG metadata (no matplotlib version / date churn)
 _PNG_META = {"Software": None}
+# legend corner per panel of plot_shift (a)…(f), where the traces of a power-on upshift leave room
+_SHIFT_LEGEND_LOC = ("center left", "lower left", "lower right", "upper right", "lower left", "lower left")
+_SHIFT_MARGINS = {"left": 0.07, "right": 0.985, "bottom": 0.055, "top": 0.93, "wspace": 0.2, "hspace": 0.18}
 
 
 def _arr(trace: Mapping[str, Any], name: str) -> np.ndarray | None:
@@ -127,10 +130,12 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     f.set_ylabel("jerk [m/s³]")
     f.set_title("(f) vehicle jerk")
 
-    for ax in axes.flat:
+    # fixed legend corners and margins: loc="best" and tight_layout cost more than the rest of the
+    # figure (both search over every drawn point / text extent)
+    for ax, loc in zip(axes.flat, _SHIFT_LEGEND_LOC):
         _phase_marks(ax, {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]})
         ax.grid(True, lw=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc=loc)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if kpis:
@@ -141,7 +146,7 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
         title = f"{title}   {info}" if title else info
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(**_SHIFT_MARGINS)
     fig.savefig(path, dpi=100, metadata=_PNG_META)
     plt.close(fig)
 

@@ -217,7 +217,7 @@ from tcu_service.node import TcuNode
 node = TcuNode(CanCodec(), controller="{kind}")
 frames = node.step(0.0)
 assert frames, "no frames"
-heavy = [m for m in ("control", "scipy.signal", "matplotlib", "tcu_design") if m in sys.modules]
+heavy = [m for m in ("control", "scipy.signal", "scipy", "matplotlib", "tcu_design") if m in sys.modules]
 print(",".join(heavy) or "clean")
 """
 
