@@ -87,8 +87,8 @@ def _check_stabilisable_detectable(A: np.ndarray, B: np.ndarray, C: np.ndarray, 
     A = A * (1.0 / sc)[:, None] * sc[None, :]
     B = B / sc[:, None]
     C = C * sc[None, :]
-    tol_c = 1e-9 * max(1.0, np.linalg.norm(A, 2), np.linalg.norm(B, 2))
-    tol_o = 1e-9 * max(1.0, np.linalg.norm(A, 2), np.linalg.norm(C, 2))
+    tol_c = 1e-9 * max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(B, 2)))
+    tol_o = 1e-9 * max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(C, 2)))
     for lam in _unstable_modes(A, discrete):
         M = np.hstack([A - lam * np.eye(n), B])
         if np.linalg.svd(M, compute_uv=False)[-1] < tol_c:
@@ -201,7 +201,7 @@ def ncfsyn(G: control.StateSpace, factor: float = 1.1) -> NcfsynResult:
     p = C.shape[0]
 
     if discrete:
-        if np.linalg.norm(D) > 1e-12 * max(1.0, np.linalg.norm(B) * np.linalg.norm(C)):
+        if np.linalg.norm(D) > 1e-12 * max(1.0, float(np.linalg.norm(B) * np.linalg.norm(C))):
             raise ValueError("discrete-time ncfsyn needs a strictly proper shaped plant (D = 0)")
         try:
             X, Z, resX, resZ = _riccati_discrete(A, B, C)

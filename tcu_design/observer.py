@@ -7,6 +7,8 @@ at ``z = e^{p Ts}``. The runtime only loads the resulting matrices from the desi
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal
@@ -87,7 +89,7 @@ def observer_modes(cal: Calibration, ts_s: float, from_gear: int, to_gear: int,
 
 def design_observer(cal: Calibration, ts_s: float, from_gear: int = 1, to_gear: int = 2,
                     poles_rad_s: tuple[float, ...] = OBSERVER_POLES_RAD_S,
-                    **kwargs: float) -> OutputTorqueObserver:
+                    **kwargs: Any) -> OutputTorqueObserver:
     """A fresh :class:`OutputTorqueObserver` designed here (not loaded from a design file)."""
     if not ts_s > 0:
         raise ValueError(f"ts_s must be > 0, got {ts_s}")

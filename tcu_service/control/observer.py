@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -123,7 +123,7 @@ class OutputTorqueObserver:
         self._since_switch = 0  # locked samples since the last reset / mode switch
 
     @classmethod
-    def from_design(cls, design: GearPairDesign, **kwargs: float) -> OutputTorqueObserver:
+    def from_design(cls, design: GearPairDesign, **kwargs: Any) -> OutputTorqueObserver:
         """Observer of a gear pair from its design file (``observer.*``; numpy only)."""
         k = float(design.param("observer.shaft_stiffness_nm_rad"))
         c = float(design.param("observer.shaft_damping_nm_s_rad"))

@@ -128,7 +128,7 @@ class DiscreteController:
             self.x = xp
             return
         M = self.A - np.eye(self.n)
-        lam = 1e-6 * max(1.0, np.linalg.norm(M)) ** 2
+        lam = 1e-6 * max(1.0, float(np.linalg.norm(M))) ** 2
         lhs = np.vstack([M @ N, np.sqrt(lam) * N])
         rhs = np.concatenate([-(M @ xp + self.B @ e0), -np.sqrt(lam) * xp])
         z = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
