@@ -11,13 +11,16 @@ from typing import Protocol, runtime_checkable
 
 import can
 
+from hevcan.supervision import FrameVerdict
+
 
 @runtime_checkable
 class BusNode(Protocol):
     """A participant on the CAN bus (the TCU, the plant emulator)."""
 
-    def on_message(self, msg: can.Message, t_s: float) -> None:
-        """A frame was received at ``t_s`` (seconds on the node's clock)."""
+    def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict | None:
+        """A frame was received at ``t_s`` (seconds on the node's clock); the node may return its
+        receive supervision's verdict on it (observers of a lockstep run count them)."""
         ...
 
     def step(self, t_s: float) -> list[can.Message]:

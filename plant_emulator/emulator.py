@@ -133,11 +133,13 @@ class Emulator:
         self.inputs: PlantInputs | None = None
         self._cmd_dirty = True
         self._cmd_recheck_s = 0.0
+        self._commands: ReceivedCommands | None = None
 
     # ------------------------------------------------------------------ node protocol
     def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict:
         """A frame received from the bus at ``t_s`` (TCU commands go through E2E supervision)."""
         verdict = self.rx.on_message(msg, t_s)
+        self._commands = None  # a received frame may change what last_commands reports
         if msg.arbitration_id in self._cmd_ids:
             self._cmd_dirty = True
         c = self._counters
@@ -246,6 +248,13 @@ class Emulator:
 
     @property
     def last_commands(self) -> ReceivedCommands:
+        """The TCU frames as last received (cached until the next received frame)."""
+        cmd = self._commands
+        if cmd is None:
+            cmd = self._commands = self._parse_commands()
+        return cmd
+
+    def _parse_commands(self) -> ReceivedCommands:
         st = self.rx.statuses()
         kw: dict[str, Any] = {}
         v = st[plantcan.TCU_MOTOR_TORQUE_REQ].values
@@ -312,13 +321,20 @@ class Emulator:
 def transmitting_gear(truth: PlantTruth) -> int:
     """Gear carrying the torque: the engaged gear behind a locked clutch, else behind the clutch
     transmitting more torque, else 0."""
-    if truth.clutch1_locked and truth.shaft1_gear:
-        return truth.shaft1_gear
-    if truth.clutch2_locked and truth.shaft2_gear:
-        return truth.shaft2_gear
-    a1, a2 = abs(truth.clutch1_torque_nm), abs(truth.clutch2_torque_nm)
-    if a1 >= a2 and a1 > 0 and truth.shaft1_gear:
-        return truth.shaft1_gear
-    if a2 > 0 and truth.shaft2_gear:
-        return truth.shaft2_gear
+    return transmitting_gear_of(truth.clutch1_locked, truth.shaft1_gear, truth.clutch1_torque_nm,
+                                truth.clutch2_locked, truth.shaft2_gear, truth.clutch2_torque_nm)
+
+
+def transmitting_gear_of(locked1: bool, gear1: int, torque1_nm: float,
+                         locked2: bool, gear2: int, torque2_nm: float) -> int:
+    """:func:`transmitting_gear` on plain values (per clutch: locked, engaged gear, torque)."""
+    if locked1 and gear1:
+        return gear1
+    if locked2 and gear2:
+        return gear2
+    a1, a2 = abs(torque1_nm), abs(torque2_nm)
+    if a1 >= a2 and a1 > 0 and gear1:
+        return gear1
+    if a2 > 0 and gear2:
+        return gear2
     return 0

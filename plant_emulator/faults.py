@@ -458,6 +458,12 @@ class FaultSchedule:
     def __bool__(self) -> bool:
         return bool(self.kinds)
 
+    @property
+    def tcu_side(self) -> list[Any]:
+        """Kinds that also act on the TCU's side of the boundary (``tcu_rx_blocked`` /
+        ``tcu_send_error``, applied by the lockstep engine)."""
+        return [k for k in self.kinds if hasattr(k, "tcu_rx_blocked")]
+
     def update_plant(self, plant: Any, t_s: float) -> None:
         """Open/close the windows of plant faults at ``t_s`` (before the plant step)."""
         for k in self._plant:

@@ -4,7 +4,7 @@
 
     tcu-bench simulate [--scenario NAME|FILE] [--controller hinf|pd] [--ff-error F]
                        [--set KEY=VALUE ...] [--out DIR] [--log-format blf|asc|log|mf4]
-                       [--realtime] [--seed N]
+                       [--realtime] [--transport inprocess|virtual] [--seed N]
     tcu-bench compare  [--scenario NAME|FILE] [--set KEY=VALUE ...] [--out DIR] [--seed N]
 
 ``simulate`` writes ``DIR/kpis.json``, ``DIR/trace.csv``, ``DIR/can.<fmt>`` and ``DIR/shift.png``
@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="CAN log format (default blf; mf4 needs asammdf)")
     sim.add_argument("--realtime", action="store_true",
                      help="run the asyncio services on a virtual bus in real time instead of lockstep")
+    sim.add_argument("--transport", choices=("inprocess", "virtual"), default="inprocess",
+                     help="lockstep frame transport: in-process exchange (default) or python-can virtual "
+                          "bus objects; both give byte-identical logs")
     cmp_ = sub.add_parser("compare", help="H∞ vs PD × feed-forward error 0 / 0.3 → compare.json/.md/.png")
     _common(cmp_)
     from tcu_bench.attack import add_subparser as add_attack_subparser
@@ -126,7 +129,7 @@ def write_run_outputs(result, out: Path, log_format: str | None = "blf", plot: b
         H.write_can_log(result.frames, out / f"can.{log_format}")
     if plot:
         title = f"{result.kpis['scenario']} — {result.config.controller.upper()}, ff_error {result.config.ff_error:g}"
-        plots.plot_shift(result.trace(), result.kpis, out / "shift.png", title)
+        plots.plot_shift(result.trace, result.kpis, out / "shift.png", title)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -142,7 +145,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
           f"ff_error {args.ff_error:g}, {'real time' if args.realtime else 'simulated time'}")
     print(f"output folder: {out}")
     cfg = H.RunConfig(scenario=args.scenario, controller=args.controller, ff_error=args.ff_error,
-                      overrides=tuple(args.overrides), seed=args.seed, realtime=args.realtime)
+                      overrides=tuple(args.overrides), seed=args.seed, realtime=args.realtime,
+                      transport=args.transport)
     result = H.run(cfg, scenario=scenario)
     write_run_outputs(result, out, args.log_format)
     print(f"simulated {result.sim_time_s:.3f} s in {result.wall_time_s:.3f} s wall "
@@ -191,7 +195,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         write_run_outputs(result, out / f"{ctrl}_ff{ff:g}", log_format=None, plot=False)
         k = result.kpis
         kpi_sets.append(k)
-        figs[(ctrl, ff)] = (result.trace(), k)
+        figs[(ctrl, ff)] = (result.trace, k)
         print(f" done in {result.wall_time_s:.2f} s: completed={k['shift_completed']} "
               f"inertia={k['inertia_phase_s']} s torque_rms_err={k['torque_rms_error_nm']} N·m "
               f"peak_jerk={k['peak_jerk_m_s3']} m/s³")

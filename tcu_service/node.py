@@ -70,15 +70,16 @@ class TcuNode:
         return self.controller.ladder
 
     # ------------------------------------------------------------------ node protocol
-    def on_message(self, msg: can.Message, t_s: float) -> None:
+    def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict:
+        """Feed a received frame; return the supervisor's verdict on it."""
         verdict = self.supervisor.on_message(msg, t_s)
         self.verdicts[verdict] = self.verdicts.get(verdict, 0) + 1
         if verdict is FrameVerdict.INTRUSION:
             self.ladder.report_intrusion(t_s, msg.arbitration_id)
-            return
+            return verdict
         name = self._rx_names.get(msg.arbitration_id)
         if name is None:
-            return
+            return verdict
         n = self._frames_this_cycle.get(msg.arbitration_id, 0) + 1
         self._frames_this_cycle[msg.arbitration_id] = n
         timing = self.monitors.on_frame(msg.arbitration_id, t_s)
@@ -88,6 +89,7 @@ class TcuNode:
             self.ladder.report_timing(t_s)
         if verdict in _CHECK_FAILURES:
             self._last_error_s[name] = t_s
+        return verdict
 
     def step(self, t_s: float) -> list[can.Message]:
         self.supervisor.tick(t_s)
