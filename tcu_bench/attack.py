@@ -1,13 +1,13 @@
-"""``tcu-bench attack``: fault and attack cases against the TCU in lockstep simulated time (issue 8).
+"""``tcu-bench attack``: fault and attack cases against the TCU in lockstep simulated time.
 
 Each :class:`AttackCase` is a scenario (default ``upshift_1_2``) plus a fault schedule from the
 vocabulary of :mod:`plant_emulator.faults` / :mod:`plant_emulator.attacks`, an expected reaction
-(a predicate on the TCU evaluated every 10 ms cycle), a time limit and extra checks. The loop is
-the bench's lockstep (docs/ARCHITECTURE.md) with the frames passed directly between the nodes
-(same delivery times as two python-can ``virtual`` bus objects in :func:`tcu_bench.harness.run_lockstep`)
-so that the boundary can be manipulated on the TCU side as well: ``bus_off`` blocks the TCU's
-receive and transmit path, ``tcu_send_error`` makes its ``send()`` raise, and a case may add raw
-frames (an injector on the same bus, delivered to every node).
+(a predicate on the TCU evaluated every 10 ms cycle), a time limit and extra checks. A case is a
+configuration of the lockstep engine (:class:`tcu_bench.lockstep.Lockstep`): the scenario's
+fault schedule acts at the plant's bus boundary and — for the TCU-side kinds — on the TCU's
+(``bus_off`` blocks its receive and transmit path, ``tcu_send_error`` makes its ``send()``
+fail), a case may add raw frames from an injector (a third node on the same bus, delivered to
+every node), and an observer counts the supervisor's verdicts and judges every cycle.
 
 Per case the result holds: measured reaction time (first cycle at which the expected reaction is
 seen, minus the fault onset), frames *injected* (created or rewritten by an attack, delivered to
@@ -29,19 +29,19 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import can
 
-from plant_emulator import plantcan
-from plant_emulator.attacks import ATTACK_CHANNEL, TcuSideFault, attack_kinds, tcu_side_kinds
-from plant_emulator.faults import Fault
 from hevcan.supervision import FrameVerdict, SmState
+from plant_emulator import plantcan
+from plant_emulator.attacks import ATTACK_CHANNEL, attack_kinds
+from plant_emulator.faults import Fault
+from tcu_bench.lockstep import PLANT_DT_S, Lockstep, Observer, make_tcu_node
 from tcu_service.types import ShiftPhase
 
-PLANT_DT_S = 0.001
-TCU_PERIOD_MS = 10
 #: Quantisation of MotorTorqueRequest (0.25 N·m) plus float slack, for the envelope checks.
 TORQUE_TOL_NM = 0.3
 CLUTCH_TOL_MM = 0.01
@@ -115,8 +115,8 @@ class AttackCase:
     must_not_safe: bool = False  # pass only if SAFE_STATE is never entered
     must_safe: bool = False  # pass only if SAFE_STATE is entered (limit applies to detect)
     inject: Callable[[float], list[can.Message]] | None = None  # raw frames from a third node
-    check: Callable[["AttackResult", "RunTrace"], str | None] | None = None  # extra check: failure text
-    onset_fn: Callable[["RunTrace"], float | None] | None = None  # onset measured in the run
+    check: Callable[[AttackResult, RunTrace], str | None] | None = None  # extra check: failure text
+    onset_fn: Callable[[RunTrace], float | None] | None = None  # onset measured in the run
 
 
 @dataclass
@@ -223,113 +223,75 @@ class _UnsafeChecker:
             self._prev_req = None
 
 
-def _shadow_monitors(node):
-    from tcu_service.monitors import TcuMonitors
+class _CaseObserver(Observer):
+    """Counts what the TCU's supervisor made of the attack frames, records the per-cycle view and
+    judges the unsafe actuations and the expected reaction (one per case run)."""
 
-    cal = node.cal
-    ids = [node.codec.spec(n).frame_id for n in node.supervisor.rx_names]
-    return TcuMonitors(ids, cal.wheel_radius_m, [cal.overall_ratio(g) for g in range(1, len(cal.gear_ratios) + 1)],
-                       kiss_mm=cal.clutch.kiss_point_mm)
+    def __init__(self, case: AttackCase, node, engine_clock_samples: list[float]) -> None:
+        self.case = case
+        codec = node.codec
+        self.watch_ids = {codec.spec(n).frame_id for n in case.watch}
+        first = case.faults[0] if case.faults else None
+        self.w0 = first.start_s if first is not None else case.onset_s
+        self.w1 = self.w0 + (case.window_s if case.window_s is not None
+                             else (first.duration_s if first is not None else 0.0))
+        self.counts = {"injected": 0, "rejected": 0, "used": 0}
+        self.trace = RunTrace(step_wall_s=engine_clock_samples)
+        self.unsafe = _UnsafeChecker(node)
+        self.detected_t: float | None = None
+
+    def on_tcu_frame(self, msg: can.Message, t_s: float, verdict: FrameVerdict | None) -> None:
+        if verdict is None:
+            return
+        verdicts = self.trace.verdicts
+        verdicts[verdict.name] = verdicts.get(verdict.name, 0) + 1
+        if msg.channel == ATTACK_CHANNEL:
+            self.counts["injected"] += 1
+            self.counts["used" if verdict is FrameVerdict.OK else "rejected"] += 1
+        elif (msg.arbitration_id in self.watch_ids and self.w0 - 1e-9 <= t_s < self.w1 + 0.010
+              and verdict is not FrameVerdict.OK):
+            self.counts["rejected"] += 1
+
+    def on_tcu_cycle(self, engine: Lockstep, t_s: float, sent: Sequence[can.Message]) -> None:
+        node = engine.tcu
+        out = node.last_outputs
+        self.unsafe.cycle(t_s, sent, out, node.last_inputs)
+        tr = self.trace
+        sup = node.supervisor
+        tr.times.append(t_s)
+        tr.phases.append(out.phase)
+        tr.faults.append(out.faults)
+        tr.states.append({n: sup.status(n).state for n in sup.rx_names})
+        tr.clutch_cmd.append((out.clutch1_target_mm, out.clutch2_target_mm))
+        if self.detected_t is None and t_s >= self.case.onset_s - 1e-9 and self.case.detect(CycleView(t_s, node, out)):
+            self.detected_t = t_s
 
 
-def run_case(case: AttackCase) -> AttackResult:
-    """Run one case in lockstep simulated time and judge it."""
+@dataclass
+class CaseRun:
+    """A judged case and the engine that ran it (its emulator and TCU node, for extra accounting)."""
+
+    result: AttackResult
+    engine: Lockstep
+    trace: RunTrace
+
+
+def execute(case: AttackCase) -> CaseRun:
+    """Run one case in lockstep simulated time (a configuration of :class:`Lockstep`) and judge it."""
     from plant_emulator.emulator import Emulator
-    from tcu_bench.harness import make_tcu_node
 
     scenario = _scenario(case)
     emulator = Emulator(scenario)
     node = make_tcu_node("hinf", 0.0)
     schedule = emulator.faults
-    tcu_side: list[TcuSideFault] = tcu_side_kinds(schedule) if schedule else []
-    codec = node.codec
-    name_by_id = {s.frame_id: s.name for s in codec.specs}
-    watch_ids = {codec.spec(n).frame_id for n in case.watch}
-    first = case.faults[0] if case.faults else None
-    w0 = first.start_s if first is not None else case.onset_s
-    w1 = w0 + (case.window_s if case.window_s is not None else (first.duration_s if first is not None else 0.0))
-
-    counts = {"injected": 0, "rejected": 0, "used": 0}
-    trace = RunTrace()
-    sup = node.supervisor
-    orig_on_message = sup.on_message
-
-    def spy(msg: can.Message, t_s: float) -> FrameVerdict:
-        v = orig_on_message(msg, t_s)
-        trace.verdicts[v.name] = trace.verdicts.get(v.name, 0) + 1
-        attack = msg.channel == ATTACK_CHANNEL
-        if attack:
-            counts["injected"] += 1
-            counts["used" if v is FrameVerdict.OK else "rejected"] += 1
-        elif msg.arbitration_id in watch_ids and w0 - 1e-9 <= t_s < w1 + 0.010 and v is not FrameVerdict.OK:
-            counts["rejected"] += 1
-        return v
-
-    sup.on_message = spy  # type: ignore[method-assign]
-    shadow = None if hasattr(node, "monitors") else _shadow_monitors(node)
-    shadow_t: float | None = None
-    shadow_reason = ""
-    prev_out = None
-    unsafe = _UnsafeChecker(node)
-    to_tcu: list[can.Message] = []
-    to_plant: list[can.Message] = []
-    detected_t: float | None = None
-    n_steps = int(round(case.duration_s / PLANT_DT_S))
-    perf = time.thread_time  # CPU time of this thread: what the cycle costs, not how often it was preempted
-    for k in range(n_steps):
-        t = k / 1000.0
-        for msg in to_plant:
-            emulator.on_message(msg, t)
-        to_plant = []
-        for msg in emulator.step(t):
-            if schedule and not msg.is_error_frame and schedule.send_error(msg, t) is not None:
-                continue  # the plant's send() raised: the frame never reached the bus
-            msg.timestamp = t
-            to_tcu.append(msg)
-        if case.inject is not None:
-            raw = case.inject(t)
-            for msg in raw:
-                msg.channel = ATTACK_CHANNEL
-            to_tcu.extend(raw)
-            to_plant.extend(raw)
-        if k % TCU_PERIOD_MS:
-            continue
-        rx_blocked = any(ks.tcu_rx_blocked(t) for ks in tcu_side)
-        c0 = perf()
-        if not rx_blocked:
-            for msg in to_tcu:
-                node.on_message(msg, t)
-                if shadow is not None and not msg.is_error_frame:
-                    shadow.on_frame(msg.arbitration_id, t)
-        to_tcu = []
-        tx = node.step(t)
-        trace.step_wall_s.append(perf() - c0)
-        if shadow is not None:
-            flags = shadow.cycle(node.last_inputs, t, prev_out)
-            if flags.any and shadow_t is None and t >= case.onset_s - 1e-9:
-                shadow_t, shadow_reason = t, flags.reason
-            prev_out = node.last_outputs
-        err = next((e for e in (ks.tcu_send_error(t) for ks in tcu_side) if e is not None), None)
-        if err is not None:
-            node.report_send_error(t)
-            sent: list[can.Message] = []
-        else:
-            node.report_send_ok()
-            sent = tx
-            for msg in tx:
-                msg.timestamp = t
-            to_plant.extend(tx)
-        out = node.last_outputs
-        unsafe.cycle(t, sent, out, node.last_inputs)
-        view = CycleView(t, node, out)
-        trace.times.append(t)
-        trace.phases.append(out.phase)
-        trace.faults.append(out.faults)
-        trace.states.append({n: sup.status(n).state for n in sup.rx_names})
-        trace.clutch_cmd.append((out.clutch1_target_mm, out.clutch2_target_mm))
-        if detected_t is None and t >= case.onset_s - 1e-9 and case.detect(view):
-            detected_t = t
-    sup.on_message = orig_on_message  # type: ignore[method-assign]
+    # the TCU's processing of a cycle on this thread's CPU time: what it costs, not how often the
+    # thread was preempted
+    engine = Lockstep(emulator, node, injector=case.inject, injector_channel=ATTACK_CHANNEL,
+                      cycle_clock=time.thread_time)
+    obs = _CaseObserver(case, node, engine.cycle_times_s)
+    engine.observers.append(obs)
+    engine.run(round(case.duration_s / PLANT_DT_S))
+    trace, counts, unsafe = obs.trace, obs.counts, obs.unsafe
 
     onset = case.onset_s
     if case.onset_fn is not None:
@@ -338,7 +300,7 @@ def run_case(case: AttackCase) -> AttackResult:
             onset = measured
     out = node.last_outputs
     entered_safe = any(p is ShiftPhase.SAFE_STATE for p in trace.phases)
-    rt = None if detected_t is None else round(detected_t - onset, 4)
+    rt = None if obs.detected_t is None else round(obs.detected_t - onset, 4)
     problems = []
     if rt is None:
         problems.append("expected reaction not seen")
@@ -370,9 +332,6 @@ def run_case(case: AttackCase) -> AttackResult:
     result.extra["verdicts"] = dict(trace.verdicts)
     result.extra["monitor_flags"] = {b: sum(1 for f in trace.faults if getattr(f, b)) for b in
                                      ("timing", "plausibility", "actuator")}
-    if shadow is not None:  # monitors not wired into the TCU yet: what they would have seen
-        result.extra["shadow_monitor_s"] = None if shadow_t is None else round(shadow_t - onset, 4)
-        result.extra["shadow_reason"] = shadow_reason
     result.extra["onset_s"] = onset
     result.extra["attack_kinds"] = {k.name: getattr(k, "injected", 0) for k in (attack_kinds(schedule) if schedule else [])}
     if case.check is not None and not problems:
@@ -381,7 +340,12 @@ def run_case(case: AttackCase) -> AttackResult:
             problems.append(msg)
     result.passed = not problems
     result.detail = "; ".join(problems)
-    return result
+    return CaseRun(result, engine, trace)
+
+
+def run_case(case: AttackCase) -> AttackResult:
+    """Run one case in lockstep simulated time and judge it."""
+    return execute(case).result
 
 
 # ---------------------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ direction is not impaired). The two programs run through :mod:`tcu_bench.twoproc
 private network namespace (``--netns``, :func:`tcu_bench.netns.netns_command`), with
 ``python -m can.logger`` as a third, passive process.
 
-Reported (``OUT/soak.json``; :func:`failures` lists what violates the issue-8 criteria):
+Reported (``OUT/soak.json``; :func:`failures` lists what violates the soak criteria):
 
 * false SAFE_STATEs: ``TCU_Status.ShiftPhase`` = SAFE_STATE on the bus before the emulator ended;
 * FaultRxTimeout episodes (expected: two consecutive losses or a swap invalidate a message for
@@ -29,7 +29,7 @@ Reported (``OUT/soak.json``; :func:`failures` lists what violates the issue-8 cr
   ran − frames the emulator received (must be 0 up to one cycle at each end); the largest
   ``E2EErrorCount`` the TCU reported (loss and reordering corrupt nothing: must be 0);
 * RSS of the TCU and emulator processes sampled every ``--rss-every`` s: growth from the first
-  10 % to the last 10 % of the run (the issue asks < 5 %);
+  10 % to the last 10 % of the run (the criterion: < 5 %);
 * the TCU's tick lateness and overruns (its stop line) and the bus timing from the logger.
 
 ``--lockstep`` runs the same scenario in simulated time in this process instead (fast, exact
@@ -45,13 +45,18 @@ import re
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
+from hevcan import messages as M
+from tcu_bench.procstat import RSS_WARMUP_S, RssSampler, rss_growth
+from tcu_bench.soak_model import CLOCKS, supervision_model
+
+__all__ = ["CLOCKS", "RssSampler", "analyse", "expected_frames", "failures", "main", "rss_growth",
+           "run_lockstep", "run_two_process", "soak_args", "supervision_model", "write_scenario"]
+
 ROOT = Path(__file__).resolve().parents[1]
-PLANT_MESSAGES = ("HCU_Request", "EMS_Engine", "MCU_Motor", "ESC_WheelSpeeds", "CAS_Clutch", "TSS_Shafts",
-                  "PLANT_Truth")
+PLANT_MESSAGES = M.PLANT_TO_TCU + (M.PLANT_TRUTH,)
 #: TCU frames on the bus while the emulator ran (its first to its last frame) − frames it received
 #: may be up to this many: the TCU frames of the last cycle(s) before the emulator stopped reading.
 #: (It may also be negative: the emulator counts frames queued between opening its bus and its
@@ -107,91 +112,6 @@ def expected_frames(duration_s: float) -> dict[str, int]:
         cyc, delay = round(s.cycle_time_s * 1000), round(s.start_delay_s * 1000)
         out[name] = 0 if n_ms <= delay else (n_ms - 1 - delay) // cyc + 1
     return out
-
-
-# ---------------------------------------------------------------------------------- RSS sampling
-def _children(pid: int) -> list[int]:
-    out = []
-    try:
-        for task in os.listdir(f"/proc/{pid}/task"):
-            with open(f"/proc/{pid}/task/{task}/children") as fh:
-                out += [int(x) for x in fh.read().split()]
-    except OSError:
-        pass
-    return out
-
-
-def _tree(pid: int) -> list[int]:
-    seen, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        seen.append(p)
-        todo += _children(p)
-    return seen
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as fh:
-            return fh.read().replace(b"\0", b" ").decode(errors="replace")
-    except OSError:
-        return ""
-
-
-def _rss_kb(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
-class RssSampler(threading.Thread):
-    """Samples VmRSS of the ``-m tcu_service run`` and ``-m plant_emulator run`` descendants of ``root_pid``."""
-
-    ROLES = {"tcu": "-m tcu_service run", "emulator": "-m plant_emulator run"}
-
-    def __init__(self, root_pid: int, every_s: float) -> None:
-        super().__init__(daemon=True)
-        self.root = root_pid
-        self.every = every_s
-        self.samples: dict[str, list[tuple[float, int]]] = {r: [] for r in self.ROLES}
-        self.stop = threading.Event()
-        self.t0 = time.monotonic()
-        self.wall0 = time.time()  # the same instant on the wall clock (the runner's summary uses it)
-
-    def run(self) -> None:
-        while not self.stop.wait(self.every):
-            for pid in _tree(self.root):
-                cmd = _cmdline(pid)
-                for role, mark in self.ROLES.items():
-                    if mark in cmd and not cmd.startswith("timeout"):
-                        rss = _rss_kb(pid)
-                        if rss:
-                            self.samples[role].append((round(time.monotonic() - self.t0, 2), rss))
-
-
-#: RSS growth is measured over the closed loop: from this long after the emulator's first frame.
-#: (Measuring from a fixed time after the runner started, as before, took start-up for growth under
-#: CPU load: the TCU waits ~3 s idle / up to ~10 s loaded for its imports, the emulator starts only
-#: then and needs seconds more for its own, so its RSS was still rising 80 → 97 MB in the first
-#: "10 %" of a loaded 60 s run — +21 % — and flat at 97 MB afterwards.)
-RSS_WARMUP_S = 5.0
-
-
-def rss_growth(samples: list[tuple[float, int]], skip_s: float = 10.0) -> dict[str, float | int | None]:
-    """Growth from the first to the last 10 % of the samples (after ``skip_s`` of warm-up)."""
-    s = [x for x in samples if x[0] >= skip_s] or samples
-    if len(s) < 4:
-        return {"samples": len(s), "growth_pct": None}
-    k = max(1, len(s) // 10)
-    first = sum(v for _, v in s[:k]) / k
-    last = sum(v for _, v in s[-k:]) / k
-    return {"samples": len(s), "first_kb": round(first), "last_kb": round(last), "max_kb": max(v for _, v in s),
-            "growth_pct": round(100.0 * (last / first - 1.0), 3)}
 
 
 # ---------------------------------------------------------------------------------- two processes
@@ -274,8 +194,8 @@ def _bus_log_figures(s: dict, t_end: float) -> dict:
     path = s.get("logger_file")
     if not path or not Path(path).exists():
         return {}
-    from tcu_bench.twoproc import PLANT_IDS, TCU_IDS, read_bus_log
     from hevcan.codec import CanCodec
+    from tcu_bench.twoproc import PLANT_IDS, TCU_IDS, read_bus_log
 
     codec = CanCodec()
     frames = read_bus_log(path)
@@ -285,7 +205,7 @@ def _bus_log_figures(s: dict, t_end: float) -> dict:
     t0, t1 = plant[0], plant[-1]
     in_window = sum(1 for f in frames if f[1] in TCU_IDS and t0 <= f[0] <= t1)
     e2e = overruns = 0
-    status_id = codec.spec("TCU_Status").frame_id
+    status_id = codec.spec(M.TCU_STATUS).frame_id
     for t, fid, data in frames:
         if fid == status_id and t0 <= t <= t1:
             try:
@@ -363,7 +283,7 @@ def analyse(s: dict, a: argparse.Namespace, rss: dict, wall_s: float, rc: int | 
 
 
 def failures(res: dict) -> list[str]:
-    """What in a two-process soak result violates the issue-8 criteria (empty: pass)."""
+    """What in a two-process soak result violates the soak criteria (empty: pass)."""
     if "skipped" in res:
         return []
     if res.get("error"):
@@ -403,29 +323,17 @@ def run_lockstep(a: argparse.Namespace) -> dict:
     import resource
 
     from plant_emulator.attacks import RandomLossFault, RandomReorderFault
-    from tcu_bench.attack import AttackCase, run_case
+    from tcu_bench.attack import AttackCase, execute
 
     with tempfile.TemporaryDirectory() as tmp:
         scen = write_scenario(Path(tmp) / "soak_cruise.toml", a.duration, a.loss, a.reorder)
-        captured = {}
-        import plant_emulator.emulator as E
-
-        orig = E.Emulator.__init__
-
-        def init(self, *args, **kw):  # keep a handle on the emulator for the loss accounting
-            orig(self, *args, **kw)
-            captured["emu"] = self
-
-        E.Emulator.__init__ = init
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         wall0 = time.monotonic()
-        try:
-            res = run_case(AttackCase("soak", "soak", (), "no SAFE_STATE", lambda v: v.safe, 0.0, None,
-                                      duration_s=a.duration, scenario=str(scen)))
-        finally:
-            E.Emulator.__init__ = orig
+        run = execute(AttackCase("soak", "soak", (), "no SAFE_STATE", lambda v: v.safe, 0.0, None,
+                                 duration_s=a.duration, scenario=str(scen)))
         wall = time.monotonic() - wall0
-    emu = captured["emu"]
+    res = run.result
+    emu = run.engine.emulator
     kinds = emu.faults.kinds
     lost = next(k for k in kinds if isinstance(k, RandomLossFault)).lost
     swapped = next(k for k in kinds if isinstance(k, RandomReorderFault)).swapped
@@ -445,94 +353,12 @@ def run_lockstep(a: argparse.Namespace) -> dict:
         "mode": "lockstep (simulated time, one process)", "duration_s": a.duration, "wall_s": round(wall, 1),
         "false_safe_states": int(res.safe_state), "safe_reason": res.safe_reason,
         "unsafe_actuations": res.unsafe_actuations, "monitor_flags": res.extra.get("monitor_flags"),
-        "shadow_monitor_s": res.extra.get("shadow_monitor_s"), "shadow_reason": res.extra.get("shadow_reason"),
         "verdicts": verdicts, "accounting": accounting,
         "unaccounted_total": sum(v["unaccounted"] for v in accounting.values()),
         "sent_total": total_sent, "received_by_tcu": received, "lost_between": total_sent - received,
         "produced_after_last_tcu_tick": tail,
         "max_rss_growth_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0,
     }
-
-
-# ---------------------------------------------------------------------------------- supervision model
-CLOCKS = ("good_frame", "last_ok_frame", "last_valid")
-
-
-def supervision_model(hours: float, loss: float, reorder: float, *, clock: str = "good_frame",
-                      seed: int = 3) -> dict:
-    """The TCU's receive side alone (RxSupervisor + the 100 ms rule) on six 10 ms messages with
-    ``loss`` / ``reorder`` (swap with the next frame); the TCU is "restarted" (fresh supervisor)
-    after each trip. ``clock``: what the 100 ms rule measures from — ``good_frame`` (the TCU's,
-    ``carstate.validity`` = ``MessageStatus.invalid_for_s``), ``last_ok_frame`` (``rx_time_s``) or
-    ``last_valid`` (the earlier of the last OK frame and the last VALID instant: the rule before
-    issue 8's decision)."""
-    import random
-
-    from tcu_service import carstate
-    from hevcan.codec import CanCodec, E2ETransmitter
-    from hevcan.supervision import RxSupervisor
-
-    if clock not in CLOCKS:
-        raise ValueError(f"clock must be one of {CLOCKS}")
-    sys.path.insert(0, str(ROOT / "tests"))
-    from conftest import NOMINAL_VALUES
-
-    def stale_of(st, t, validity):
-        if clock == "good_frame":
-            return validity.stale_s
-        times = [x for x in (st.rx_time_s, None if clock == "last_ok_frame" else st.last_valid_time_s)
-                 if x is not None]
-        return t - min(times) if times else float("inf")
-
-    codec = CanCodec()
-    rng = random.Random(seed)
-    sup = RxSupervisor(codec, carstate.RX_MESSAGES)
-    tx = E2ETransmitter(codec)
-    held: dict = {}
-    trips = episodes = 0
-    max_stale = max_not_valid = 0.0
-    backstop_trips = 0
-    invalid_now: set = set()
-    for k in range(int(hours * 3600 * 100)):
-        t = k * 0.01
-        for name in carstate.RX_MESSAGES:
-            f = tx.frame(name, NOMINAL_VALUES[name], t)
-            if name in held:
-                out = [f, held.pop(name)]
-            elif rng.random() < loss:
-                out = []
-            elif rng.random() < reorder:
-                held[name], out = f, []
-            else:
-                out = [f]
-            for m in out:
-                sup.on_message(m, t)
-        tick = t + 0.005
-        sup.tick(tick)
-        for name in carstate.RX_MESSAGES:
-            st = sup.status(name)
-            if st.valid or not st.ever_valid:
-                invalid_now.discard(name)
-                continue
-            v = carstate.validity(st, tick, None)
-            stale = stale_of(st, tick, v)
-            max_stale = max(max_stale, stale)
-            # the 1 s backstop: continuously not VALID although frames arrive (carstate.not_valid_s)
-            not_valid = v.not_valid_s
-            max_not_valid = max(max_not_valid, not_valid)
-            if name not in invalid_now:
-                episodes += 1
-                invalid_now.add(name)
-            backstop = clock == "good_frame" and not_valid >= 1.0 - 1e-9
-            backstop_trips += backstop
-            if stale >= 0.1 - 1e-9 or backstop:
-                trips += 1
-                sup, invalid_now = RxSupervisor(codec, carstate.RX_MESSAGES), set()
-                break
-    return {"mode": "supervision model", "hours": hours, "loss": loss, "reorder": reorder,
-            "clock": clock, "would_be_safe_states": trips,
-            "invalid_episodes": episodes, "max_stale_ms": round(max_stale * 1000, 1),
-            "max_not_valid_ms": round(max_not_valid * 1000, 1), "backstop_trips": backstop_trips}
 
 
 def build_parser() -> argparse.ArgumentParser:

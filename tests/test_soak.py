@@ -1,4 +1,4 @@
-"""The 60 s soak of issue 8 (the 1 h one is ``benchmarks/bench_soak.py --duration 3600``).
+"""The 60 s soak (the 1 h one is ``benchmarks/bench_soak.py --duration 3600``).
 
 Closed loop, cruise in 2nd, every plant frame lost with p = 1 % and swapped with its message's
 next frame with p = 1 % (:mod:`tcu_bench.soak`):
