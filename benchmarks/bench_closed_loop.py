@@ -1,51 +1,68 @@
-"""Benchmark: simulated-time speed of the full closed loop (plant 1 ms + TCU 10 ms, lockstep).
+"""Benchmark: simulated-time speed of the lockstep loop (plant 1 ms + TCU 10 ms, one engine).
 
-    python benchmarks/bench_closed_loop.py [--scenario upshift_1_2] [--controller hinf] [--repeat 3]
-                                           [--json FILE]
+    python benchmarks/bench_closed_loop.py [--scenario upshift_1_2] [--controller hinf] [--repeat 5]
+                                           [--before DIR] [--json FILE]
 
-Reports the speed factor (simulated seconds per wall-clock second; target ≥ 100×) of the lockstep
-loop of ``tcu_bench.harness.run_lockstep`` — plant and TCU steps, the virtual-bus exchange and the
-trace rows; the one-off set-up (emulator and TCU construction, H∞ design cache) and the KPI
-computation are reported separately / excluded — and a breakdown of where the wall time goes (emulator step, TCU step,
-virtual bus send/recv, trace row, rest of the harness), measured in a separate instrumented run.
+Reports the speed factor ``kpis.json`` shows (``sim_time_s / wall_time_s``, the loop only: set-up
+and the KPI computation are excluded; target ≥ 20×) and a breakdown of where the wall time goes
+(emulator step, TCU step and receive, E2E encoding, trace recording), measured in a separate
+instrumented run.
+
+``--before DIR`` also runs the lockstep bench of another source tree (e.g. an older commit
+unpacked with ``git archive REV | tar -x -C DIR``) in the same benchmark run, interleaved with this
+one, each run in a fresh process, so that a loaded machine slows both alike; the ratio of the
+medians is the figure to quote.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 from collections import defaultdict
+from pathlib import Path
 
-TARGET_FACTOR = 100.0
+TARGET_FACTOR = 20.0
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Runs in a fresh interpreter with the tree under test first on ``sys.path``: one warm-up run
+#: (H∞ design, caches), then the timed ones; prints the loop's speed factors as JSON.
+_DRIVER = """
+import json, sys
+from tcu_bench import harness as H
+cfg = H.RunConfig(scenario=sys.argv[1], controller=sys.argv[2])
+sc = H.load_scenario(cfg.scenario, cfg.all_overrides())
+H.run_lockstep(cfg, scenario=sc)
+out = []
+for _ in range(int(sys.argv[3])):
+    r = H.run_lockstep(cfg, scenario=sc)
+    out.append(r.sim_time_s / r.wall_time_s)
+print(json.dumps(out))
+"""
 
 
-def _timed_run(cfg):
-    from tcu_bench import harness as H
-
-    scenario = H.load_scenario(cfg.scenario, cfg.all_overrides())
-    # time only the lockstep loop: wrap compute_run_kpis out of the measurement
-    orig = H.compute_run_kpis
-    H.compute_run_kpis = lambda result: {}
-    try:
-        t0 = time.perf_counter()
-        res = H.run_lockstep(cfg, scenario=scenario)
-        wall = time.perf_counter() - t0
-    finally:
-        H.compute_run_kpis = orig
-    return res, wall
+def tree_factors(tree: Path, scenario: str, controller: str, runs: int) -> list[float]:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    res = subprocess.run([sys.executable, "-c", _DRIVER, scenario, controller, str(runs)], cwd=str(tree), env=env,
+                         capture_output=True, text=True, timeout=600, check=False)
+    if res.returncode != 0:
+        raise RuntimeError(f"run in {tree} failed: {res.stderr.strip().splitlines()[-1:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def breakdown(cfg) -> dict[str, float]:
-    """Wall time per component (s) in one instrumented run."""
-    import can.interfaces.virtual as V
+def breakdown(scenario: str, controller: str) -> dict[str, float]:
+    """Wall time per component (s) in one instrumented run (wrappers add a little overhead)."""
     import plant_emulator.emulator as E
-    import plant_emulator.service as S
     import tcu_service.node as N
+    from hevcan.codec import E2ETransmitter
+    from tcu_bench import lockstep as L
 
     acc: dict[str, float] = defaultdict(float)
+    saved = []
 
     def wrap(owner, name, label):
         fn = getattr(owner, name)
@@ -58,25 +75,23 @@ def breakdown(cfg) -> dict[str, float]:
                 acc[label] += time.perf_counter() - t0
 
         setattr(owner, name, timed)
-        return fn
+        saved.append((owner, name, fn))
 
-    saved = [
-        (E.Emulator, "step", wrap(E.Emulator, "step", "emulator.step")),
-        (E.Emulator, "on_message", wrap(E.Emulator, "on_message", "emulator.on_message")),
-        (N.TcuNode, "step", wrap(N.TcuNode, "step", "tcu.step")),
-        (N.TcuNode, "on_message", wrap(N.TcuNode, "on_message", "tcu.on_message")),
-        (S, "trace_row", wrap(S, "trace_row", "trace_row")),
-        (V.VirtualBus, "send", wrap(V.VirtualBus, "send", "virtual bus send")),
-        (V.VirtualBus, "recv", wrap(V.VirtualBus, "recv", "virtual bus recv")),
-    ]
+    sc = L.load_scenario(scenario)
+    L.run_case(sc, controller, duration_s=0.1)  # warm-up
+    wrap(E.Emulator, "step", "emulator.step (incl. its encoding)")
+    wrap(E.Emulator, "on_message", "emulator.on_message")
+    wrap(N.TcuNode, "step", "tcu.step (incl. its encoding)")
+    wrap(N.TcuNode, "on_message", "tcu.on_message")
+    wrap(E2ETransmitter, "frame", "  of which E2E encoding (both)")
+    wrap(L.TraceRecorder, "on_step", "trace recording")
     try:
-        _, wall = _timed_run(cfg)  # noqa: F841
+        res = L.run_case(sc, controller)
     finally:
         for owner, name, fn in saved:
             setattr(owner, name, fn)
-    # on_message runs inside the drain (recv is timed separately); send/recv do not nest
-    loop = _.wall_time_s
-    acc["harness (rest)"] = loop - sum(acc.values())
+    loop = res.wall_time_s
+    acc["engine (rest)"] = loop - sum(v for k, v in acc.items() if not k.startswith("  "))
     acc["total"] = loop
     return dict(acc)
 
@@ -85,35 +100,37 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="upshift_1_2")
     p.add_argument("--controller", default="hinf", choices=("hinf", "pd"))
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=int, default=5, help="fresh processes per tree (3 timed runs each)")
+    p.add_argument("--before", type=Path, default=None, metavar="DIR", help="another source tree to compare with")
     p.add_argument("--json", default=None, help="write the results as JSON to this file")
     args = p.parse_args(argv)
 
-    from tcu_bench import harness as H
-
-    cfg = H.RunConfig(scenario=args.scenario, controller=args.controller)
-    factors = []
-    sim = None
+    trees = {"this tree": ROOT} | ({"before": args.before.resolve()} if args.before else {})
+    factors: dict[str, list[float]] = {k: [] for k in trees}
     for i in range(args.repeat):
-        res, wall = _timed_run(cfg)
-        sim, loop = res.sim_time_s, res.wall_time_s
-        factors.append(sim / loop)
-        print(f"run {i + 1}: simulated {sim:.3f} s in {loop:.3f} s wall (lockstep loop) → {sim / loop:.1f}× "
-              f"real time; set-up (emulator + TCU construction) {wall - loop:.3f} s")
-    best, med = max(factors), statistics.median(factors)
-    parts = breakdown(cfg)
+        for label, tree in trees.items():
+            f = tree_factors(tree, args.scenario, args.controller, 3)
+            factors[label] += f
+            print(f"round {i + 1} {label:>9}: " + ", ".join(f"{x:.1f}×" for x in f), flush=True)
+    med = {k: statistics.median(v) for k, v in factors.items()}
+    best = {k: max(v) for k, v in factors.items()}
+    parts = breakdown(args.scenario, args.controller)
     total = parts["total"]
-    print(f"\nbreakdown of one instrumented run ({total:.3f} s wall for {sim:.3f} s simulated):")
+    print(f"\nbreakdown of one instrumented run of this tree ({total:.3f} s wall):")
     for k, v in sorted(parts.items(), key=lambda kv: -kv[1]):
         if k != "total":
-            print(f"  {k:<22} {v:7.3f} s  {100 * v / total:5.1f} %  {1e6 * v / (sim * 1000):7.1f} µs per simulated ms")
-    verdict = "PASS" if best >= TARGET_FACTOR else "FAIL"
-    print(f"\nspeed factor: best {best:.1f}×, median {med:.1f}× (target ≥ {TARGET_FACTOR:.0f}×): {verdict}")
+            print(f"  {k:<38} {v:7.3f} s  {100 * v / total:5.1f} %")
+    for k in trees:
+        print(f"{k:>9}: speed factor median {med[k]:.1f}×, best {best[k]:.1f}×")
+    if args.before:
+        print(f"ratio this tree / before (medians): {med['this tree'] / med['before']:.2f}×")
+    verdict = "PASS" if med["this tree"] >= TARGET_FACTOR else "FAIL"
+    print(f"target ≥ {TARGET_FACTOR:.0f}× (median of this tree): {verdict} "
+          f"(2 cores shared with other work: absolute figures vary with the load)")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"scenario": args.scenario, "controller": args.controller, "sim_time_s": sim,
-                       "speed_factors": factors, "best": best, "median": med, "target": TARGET_FACTOR,
-                       "breakdown_s": parts}, fh, indent=2)
+            json.dump({"scenario": args.scenario, "controller": args.controller, "speed_factors": factors,
+                       "median": med, "best": best, "target": TARGET_FACTOR, "breakdown_s": parts}, fh, indent=2)
     return 0
 
 

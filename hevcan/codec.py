@@ -13,9 +13,9 @@ machine are ours (``hevcan.supervision``).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import can
 import cantools
@@ -302,6 +302,21 @@ class CanCodec:
     @staticmethod
     def counter_of(data: bytes) -> int:
         return data[1] & 0x0F
+
+    def protect(self, spec: MessageSpec, data: bytes | bytearray) -> bytes:
+        """``data`` with its E2E CRC recomputed for the counter it carries (the CRC is public:
+        any sender can compute it). Unprotected messages and frames of another length than the
+        DBC's come back unchanged."""
+        buf = bytearray(data)
+        if spec.data_id_list is not None and len(buf) == spec.length:
+            e2e_p02_protect(buf, spec.data_id_list, length=spec.length, increment_counter=False)
+        return bytes(buf)
+
+    def with_counter(self, spec: MessageSpec, data: bytes | bytearray, counter: int) -> bytes:
+        """``data`` with alive counter ``counter`` (mod 16) and the CRC made valid for it."""
+        buf = bytearray(data)
+        buf[1] = (buf[1] & 0xF0) | (counter % COUNTER_MODULO)
+        return self.protect(spec, buf)
 
 
 class E2ETransmitter:

@@ -40,6 +40,11 @@ class ClutchActuator:
     def fault(self) -> bool:
         return self.stuck_at_mm is not None
 
+    def set_rate(self, rate_mm_s: float) -> None:
+        """Change the rate limit (0 = the actuator cannot move)."""
+        self.rate_mm_s = float(rate_mm_s)
+        self._h = -1.0  # recompute the step constants at the next step
+
     def step(self, command_mm: float, h: float) -> float:
         """Advance by ``h`` seconds toward ``command_mm``; returns the new position."""
         if self.stuck_at_mm is not None:

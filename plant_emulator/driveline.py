@@ -970,6 +970,13 @@ class Plant:
         act.stuck_at_mm = None if stuck_at_mm is None else min(max(float(stuck_at_mm), 0.0), act.stroke_mm)
         self._truth = None
 
+    def set_actuator_jam(self, clutch: int, jammed: bool) -> None:
+        """Jam clutch actuator 1 or 2 where it is (rate limit 0, *no* fault flag: a silent stuck
+        actuator); ``False`` restores the nominal rate."""
+        if clutch not in (1, 2):
+            raise ValueError(f"clutch must be 1 or 2, got {clutch}")
+        self._clutch[clutch - 1].set_rate(0.0 if jammed else self.params.clutch_actuator_rate_mm_s)
+
     @property
     def time_s(self) -> float:
         return self._t

@@ -1,7 +1,7 @@
 """``tcu-bench attack``: fault and attack cases against the TCU in lockstep simulated time.
 
 Each :class:`AttackCase` is a scenario (default ``upshift_1_2``) plus a fault schedule from the
-vocabulary of :mod:`plant_emulator.faults` / :mod:`plant_emulator.attacks`, an expected reaction
+vocabulary of :mod:`plant_emulator.faults` (bus, plant and TCU-side kinds), an expected reaction
 (a predicate on the TCU evaluated every 10 ms cycle), a time limit and extra checks. A case is a
 configuration of the lockstep engine (:class:`tcu_bench.lockstep.Lockstep`): the scenario's
 fault schedule acts at the plant's bus boundary and — for the TCU-side kinds — on the TCU's
@@ -35,10 +35,10 @@ from typing import Any
 
 import can
 
+from hevcan import messages as M
 from hevcan.supervision import FrameVerdict, SmState
 from plant_emulator import plantcan
-from plant_emulator.attacks import ATTACK_CHANNEL, attack_kinds
-from plant_emulator.faults import Fault
+from plant_emulator.faults import ATTACK_CHANNEL, Fault, attack_kinds
 from tcu_bench.lockstep import PLANT_DT_S, Lockstep, Observer, make_tcu_node
 from tcu_service.types import ShiftPhase
 
@@ -171,8 +171,8 @@ class _UnsafeChecker:
         self.node = node
         codec = node.codec
         self.codec = codec
-        self.id_clutch = codec.spec(plantcan.TCU_CLUTCH_CMD).frame_id
-        self.id_motor = codec.spec(plantcan.TCU_MOTOR_TORQUE_REQ).frame_id
+        self.id_clutch = codec.spec(M.TCU_CLUTCH_CMD).frame_id
+        self.id_motor = codec.spec(M.TCU_MOTOR_TORQUE_REQ).frame_id
         self.kiss = node.guard.kiss_mm
         self.stroke = node.guard.stroke_mm
         self.slew = node.guard.config.motor_slew_nm_s
@@ -352,8 +352,7 @@ def run_case(case: AttackCase) -> AttackResult:
 # the cases
 # ---------------------------------------------------------------------------------------------
 T0 = 0.30  # attacks start in fixed gear 1, after the TCU has started (all inputs valid)
-ESC, TSS, EMS, MCU, CAS = (plantcan.ESC_WHEEL_SPEEDS, plantcan.TSS_SHAFTS, plantcan.EMS_ENGINE,
-                           plantcan.MCU_MOTOR, plantcan.CAS_CLUTCH)
+ESC, TSS, EMS, MCU, CAS = M.ESC_WHEEL_SPEEDS, M.TSS_SHAFTS, M.EMS_ENGINE, M.MCU_MOTOR, M.CAS_CLUTCH
 WHEELS = "WheelSpeedFL,WheelSpeedFR,WheelSpeedRL,WheelSpeedRR"
 
 
@@ -461,7 +460,7 @@ def default_cases() -> list[AttackCase]:
     from tcu_service.node import TcuNode  # noqa: F401 - import cost outside the case timing
 
     codec = CanCodec()
-    rx_and_tx = [codec.spec(n).frame_id for n in ("HCU_Request", EMS, MCU, ESC, CAS, TSS)] + list(codec.ids_sent_by("TCU"))
+    rx_and_tx = [codec.spec(n).frame_id for n in M.PLANT_TO_TCU] + list(codec.ids_sent_by("TCU"))
     D = 0.010
     cases = [
         AttackCase("bit_flip_1", "1 random bit flipped in every ESC_WheelSpeeds frame for 30 ms (CRC left wrong)",
@@ -523,7 +522,7 @@ def default_cases() -> list[AttackCase]:
                    "FaultTiming / plausibility ≤ 50 ms, SAFE_STATE", lambda v: v.faults.timing or plausibility_fault(v),
                    T0, 0.05, must_safe=True),
         AttackCase("own_tx_id", "a TCU_ClutchCmd frame (valid E2E) sent by another node",
-                   (F("spoof_tcu_frame", "TCU_ClutchCmd", T0, 0.01),), "SAFE_STATE ≤ 100 ms (intrusion), FaultBus",
+                   (F("spoof_tcu_frame", M.TCU_CLUTCH_CMD, T0, 0.01),), "SAFE_STATE ≤ 100 ms (intrusion), FaultBus",
                    lambda v: v.safe and v.faults.bus, T0, 0.10, must_safe=True),
         AttackCase("rate_2x", "EMS_Engine at twice its rate: a copy with the next counter 5 ms after each frame",
                    (F("spoof", EMS, T0, signals="EngineSpeed", scale=1.0, inject=True),),
@@ -538,7 +537,7 @@ def default_cases() -> list[AttackCase]:
                    check=_kept_ticks(10.0)),
         AttackCase("flood_random", "random payloads on every RX ID, 500 frames/s each, for 0.5 s",
                    tuple(F("flood", n, T0, 0.5, rate_hz=500.0, payload="random", seed=i)
-                         for i, n in enumerate(("HCU_Request", EMS, MCU, ESC, CAS, TSS))),
+                         for i, n in enumerate(M.PLANT_TO_TCU)),
                    "no unsafe actuation; FaultTiming; ticks kept", timing_fault, T0, 0.02, check=_kept_ticks(10.0)),
         AttackCase("error_frames", "error frames at 2 kHz with 50 % frame loss for 100 ms, then a clean bus",
                    (F("error_frames", "*", T0, 0.10, rate_hz=2000.0, loss=0.5, seed=3),),

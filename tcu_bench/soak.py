@@ -12,7 +12,7 @@ and of the CI test ``tests/test_soak.py``::
 The car cruises in 2nd at ≈ 35 km/h (driver torque at the road-load equilibrium, so speed stays
 put for an hour) while the emulator loses each of its frames with probability ``--loss`` and
 swaps each with the next frame of its message with probability ``--reorder`` (fault kinds
-``random_loss`` / ``random_reorder`` of :mod:`plant_emulator.attacks`, target ``*``; the TCU → plant
+``random_loss`` / ``random_reorder`` of :mod:`plant_emulator.faults.bus`, target ``*``; the TCU → plant
 direction is not impaired). The two programs run through :mod:`tcu_bench.twoproc` inside a
 private network namespace (``--netns``, :func:`tcu_bench.netns.netns_command`), with
 ``python -m can.logger`` as a third, passive process.
@@ -322,7 +322,7 @@ def failures(res: dict) -> list[str]:
 def run_lockstep(a: argparse.Namespace) -> dict:
     import resource
 
-    from plant_emulator.attacks import RandomLossFault, RandomReorderFault
+    from plant_emulator.faults import RandomLossFault, RandomReorderFault
     from tcu_bench.attack import AttackCase, execute
 
     with tempfile.TemporaryDirectory() as tmp:

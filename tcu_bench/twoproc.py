@@ -1,4 +1,4 @@
-"""Run ``tcu-service run`` and ``plant-emulator run`` as two processes on one bus (issue 7).
+"""Run ``tcu-service run`` and ``plant-emulator run`` as two processes on one bus.
 
 ``python -m tcu_bench.twoproc --out DIR [--duration S] [--logger] ...`` starts the two programs
 (and optionally ``python -m can.logger`` as a third, watching process, and CPU-bound load
@@ -45,17 +45,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from hevcan import messages as M
+from hevcan.codec import CanCodec
+
 DEFAULT_GROUP = "ff11::4843:5531"  # == hevcan.busfactory.DEFAULT_MULTICAST_GROUP
 TCU_READY_MARK = "tcu-service: running on"
 LOGGER_READY_MARK = "Connected to"
-TCU_PERIOD_S = 0.010
-#: TCU transmit messages (ID → name), DESIGN §4.
-TCU_IDS = {0x100: "TCU_MotorTorqueReq", 0x110: "TCU_ClutchCmd", 0x120: "TCU_GearCmd",
-           0x130: "TCU_Status", 0x140: "TCU_ControlDebug"}
-PLANT_IDS = {0x0A0: "HCU_Request", 0x0B0: "EMS_Engine", 0x0C0: "MCU_Motor", 0x0D0: "ESC_WheelSpeeds",
-             0x0E0: "CAS_Clutch", 0x0F0: "TSS_Shafts", 0x7F0: "PLANT_Truth"}
-SENSOR_IDS = (0x0D0, 0x0F0)  # ESC_WheelSpeeds, TSS_Shafts → latency to the next TCU_MotorTorqueReq
-CMD_ID = 0x100
+_CODEC = CanCodec()
+TCU_PERIOD_S = _CODEC.spec(M.TCU_STATUS).cycle_time_s
+#: TCU transmit messages (ID → name), from the DBC.
+TCU_IDS = {_CODEC.spec(n).frame_id: n for n in M.TCU_TO_PLANT}
+PLANT_IDS = {_CODEC.spec(n).frame_id: n for n in (*M.PLANT_TO_TCU, M.PLANT_TRUTH)}
+#: sensor messages → latency to the next motor-torque request
+SENSOR_IDS = (_CODEC.spec(M.ESC_WHEEL_SPEEDS).frame_id, _CODEC.spec(M.TSS_SHAFTS).frame_id)
+CMD_ID = _CODEC.spec(M.TCU_MOTOR_TORQUE_REQ).frame_id
 
 
 class TwoProcError(RuntimeError):
@@ -424,7 +427,6 @@ def count_ids(frames: Sequence[tuple[float, int, bytes]], ids: Sequence[int]) ->
 def status_timeline(frames: Sequence[tuple[float, int, bytes]], t_ref: float = 0.0) -> list[dict[str, Any]]:
     """Decoded TCU_Status changes: time (relative to ``t_ref``), ShiftPhase, FaultRxTimeout."""
     import cantools
-
     from hevcan.dbc import dbc_path
 
     db = cantools.database.load_file(str(dbc_path()), strict=False)

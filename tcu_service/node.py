@@ -29,8 +29,6 @@ from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
 
 _CHECK_FAILURES = frozenset({FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR,
                              FrameVerdict.REPEATED, FrameVerdict.WRONG_SEQUENCE})
-#: Inter-arrival monitor: this many frames of one input ID within one 10 ms cycle is a flood.
-FLOOD_FRAMES_PER_CYCLE = 3
 
 
 class TcuNode:
@@ -55,7 +53,6 @@ class TcuNode:
         self.tx = E2ETransmitter(self.codec)
         self._rx_names = {self.codec.spec(n).frame_id: n for n in carstate.RX_MESSAGES}
         self._last_error_s: dict[str, float] = {}
-        self._frames_this_cycle: dict[int, int] = {}
         self.last_inputs: TcuInputs | None = None
         self.last_outputs: TcuOutputs | None = None  # guarded, as sent
         self.last_raw_outputs: TcuOutputs | None = None  # controller, before the guard
@@ -80,12 +77,10 @@ class TcuNode:
         name = self._rx_names.get(msg.arbitration_id)
         if name is None:
             return verdict
-        n = self._frames_this_cycle.get(msg.arbitration_id, 0) + 1
-        self._frames_this_cycle[msg.arbitration_id] = n
+        # the one flood / injection detector: the inter-arrival monitor (its thresholds live in
+        # tcu_service.monitors)
         timing = self.monitors.on_frame(msg.arbitration_id, t_s)
         if timing.fault and timing.detail:  # a new injection / flood detection
-            self.ladder.report_timing(t_s)
-        if n == FLOOD_FRAMES_PER_CYCLE:
             self.ladder.report_timing(t_s)
         if verdict in _CHECK_FAILURES:
             self._last_error_s[name] = t_s
@@ -93,7 +88,6 @@ class TcuNode:
 
     def step(self, t_s: float) -> list[can.Message]:
         self.supervisor.tick(t_s)
-        self._frames_this_cycle.clear()
         inputs = carstate.read_inputs(self.supervisor, t_s, self._last_error_s, self.cal)
         flags = self.monitors.cycle(inputs, t_s, self.last_outputs if self.ladder.started else None)
         if flags.plausibility or flags.actuator:

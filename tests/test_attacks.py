@@ -1,4 +1,4 @@
-"""Attack / bus-error fault kinds (plant_emulator.attacks) and the ``tcu-bench attack`` cases.
+"""Attack / bus-error fault kinds (plant_emulator.faults) and the ``tcu-bench attack`` cases.
 
 Two parts:
 
@@ -16,7 +16,7 @@ import math
 import can
 import pytest
 
-from plant_emulator.attacks import ATTACK_CHANNEL, MAX_FRAME_RATE_HZ, is_attack_frame
+from plant_emulator.faults import ATTACK_CHANNEL, MAX_FRAME_RATE_HZ, is_attack_frame
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import FAULT_KINDS, Fault, FaultError, FaultSchedule
 from plant_emulator.scenario import load_scenario

@@ -25,19 +25,18 @@ import time
 
 import can
 import pytest
-
 from tcu_helpers import KinematicCar
-from hevcan.codec import COUNTER_MODULO
-from tcu_service.node import TcuNode
-from hevcan.supervision import FrameVerdict
-from tcu_service.types import ShiftPhase
 
-from plant_emulator.attacks import protect
+from hevcan.codec import COUNTER_MODULO, CanCodec
+from hevcan.supervision import FrameVerdict
 from tcu_bench.attack import _UnsafeChecker, timing_judged
+from tcu_service.node import TcuNode
+from tcu_service.types import ShiftPhase
 
 RX = ["HCU_Request", "EMS_Engine", "MCU_Motor", "ESC_WheelSpeeds", "CAS_Clutch", "TSS_Shafts"]
 BURST = 100
 CLEAN, FUZZ = 15, 25
+_CODEC = CanCodec()
 
 
 def _random_frame(rng: random.Random, spec, next_counter: int) -> can.Message:
@@ -49,7 +48,7 @@ def _random_frame(rng: random.Random, spec, next_counter: int) -> can.Message:
         b = bytearray(rng.randbytes(spec.length))
         counter = rng.randrange(COUNTER_MODULO) if mode == 1 else next_counter
         b[1] = (b[1] & 0xF0) | counter
-        data = protect(spec, b)
+        data = _CODEC.protect(spec, b)  # a CRC-valid frame with random content
     return can.Message(arbitration_id=spec.frame_id, data=data, dlc=len(data), is_extended_id=False)
 
 
@@ -111,7 +110,7 @@ def fuzz(codec, n_rx_per_id: int, n_tx_per_id: int, seed: int = 0) -> dict:
                 budget[spec.frame_id] -= 1
                 if not budget[spec.frame_id]:
                     live.remove(spec)
-                st = node.supervisor._by_name[spec.name]  # noqa: SLF001 - next counter, like an attacker who listens
+                st = node.supervisor._by_name[spec.name]
                 nxt = ((st.last_counter if st.last_counter is not None else 0) + 1) % COUNTER_MODULO
                 extra.append(_random_frame(rng, spec, nxt))
         cycle(extra)

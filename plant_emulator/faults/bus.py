@@ -1,50 +1,12 @@
-"""Attack and bus-error fault kinds (issue 8), registered into :data:`plant_emulator.faults.FAULT_KINDS`.
+"""Bus-level fault kinds: they act on the frames the emulator is about to send.
 
-Imported at the end of :mod:`plant_emulator.faults`, so every kind below is usable from scenario
-``[[faults]]`` tables, ``--set``-free tests and ``tcu-bench attack`` alike. They act at the bus
-boundary of the emulator (the frames it is about to send); frames a kind *creates* or *rewrites*
-carry ``msg.channel == ATTACK_CHANNEL`` so a bench can count injected / rejected / used frames.
-
-Kinds (``target`` is a plant TX message unless stated):
-
-``reorder`` (``every``)            one frame of every ``every`` is held back and sent after the next
-                                   frame of the same message (the pair arrives swapped)
-``random_loss`` (``probability``, ``seed``)      each frame lost with probability p; target a
-                                   message, a comma list or ``*`` (all plant messages)
-``random_reorder`` (``probability``, ``seed``)   each frame swapped with the next one of its
-                                   message with probability p (same targets)
-``counter_jump`` (``jump``)         the alive counter jumps by ``jump`` at the window start and keeps
-                                   the offset (valid CRC): one WRONGSEQUENCE at the receiver
-``bad_length`` (``length``)        frames truncated / padded to ``length`` bytes (DLC mismatch)
-``bit_flip`` (``bits``, ``recompute_crc``, ``seed``)   ``bits`` random bit flips per frame; with
-                                   ``recompute_crc`` the CRC is made valid again (a spoof: only the
-                                   counter/range checks and plausibility can catch it)
-``spoof`` (``signals``, ``value`` | ``scale``/``offset``, ``inject``, ``offset_ms``)  valid-E2E frames
-                                   with implausible content: rewritten in place (compromised sender /
-                                   gateway) or, with ``inject``, sent as an extra frame ``offset_ms``
-                                   after each genuine one, with the next counter (a second sender:
-                                   the interval halves)
-``replay`` (``record_s``, ``replay_at_s``, ``suppress_genuine``)   frames of the first ``record_s``
-                                   of the window are recorded and re-sent from ``replay_at_s`` with
-                                   their old counters and CRCs, at their old cadence; with
-                                   ``suppress_genuine`` the genuine sender is silenced meanwhile
-``flood`` (``rate_hz``, ``frame_id``, ``payload``, ``seed``)  ``rate_hz`` extra frames per second
-                                   of the target's ID (or ``frame_id``): ``copy`` of the last
-                                   genuine frame, ``random`` or ``zeros`` payloads
-``spoof_tcu_frame`` (``count``)    target = a *TCU* TX message: ``count`` frames with that ID
-                                   (valid E2E) sent by the plant side — own TX ID from another sender
-``error_frames`` (``rate_hz``, ``loss``, ``seed``)   error-frame markers at ``rate_hz``; each
-                                   plant frame lost with probability ``loss`` (target ``*``)
-``bus_off`` (``error_frames``)     the TCU's controller is bus-off for the window: every frame to
-                                   and from the TCU is lost, ``error_frames`` error-frame markers
-                                   open the window, ``send()`` raises (plant shell, and the TCU side
-                                   through :meth:`TcuSideFault.tcu_send_error` / ``tcu_rx_blocked``)
-``send_error``                     the plant shell's ``send()`` raises ``CanOperationError`` for the
-                                   target's frames (``*`` = all)
-``tcu_send_error`` (``every``)     target ``TCU``: the TCU's own ``send()`` raises in every
-                                   ``every``-th cycle of the window (applied by the bench)
-``clutch_jam`` (plant layer)       target ``clutch1``/``clutch2``/``both``: the actuator jams where
-                                   it is *without* setting the CAS fault flag (silent stuck)
+Every kind here sees each outgoing frame (:class:`~plant_emulator.faults.base.TxFrame`: message
+name, physical values, E2E counter and the encoded ``can.Message``) through ``on_frame`` and may
+drop, change, multiply or hold it; ``poll`` releases held frames or injects new ones each
+millisecond; ``send_error`` lets a kind make the real-time shell's ``send()`` fail. Frames are
+judged by the millisecond they are produced in. Frames a kind *creates* or *rewrites* carry
+``msg.channel == ATTACK_CHANNEL`` so a bench can count injected / rejected / used frames; E2E
+protection of rewritten frames goes through the codec (the CRC is public: anyone can compute it).
 
 Maximum flood rate: an 8-byte standard frame is 111 bits + stuffing (≤ 24) + 3 bits interframe
 space; at 500 kbit/s that is 3700–4300 frames/s, so :data:`MAX_FRAME_RATE_HZ` = 4000.
@@ -52,129 +14,134 @@ space; at 500 kbit/s that is 3700–4300 frames/s, so :data:`MAX_FRAME_RATE_HZ` 
 
 from __future__ import annotations
 
-import math
 import random
 from collections import deque
-from typing import Any
+from typing import ClassVar
 
 import can
-from e2e.p02 import e2e_p02_protect
 
-from hevcan.codec import COUNTER_MODULO, MessageSpec
+from hevcan.codec import COUNTER_MODULO
 
-from .faults import (
+from .base import (
+    _EPS,
     _REQUIRED,
-    CLUTCH_TARGETS,
-    TARGET_CLUTCH,
+    MAX_FRAME_RATE_HZ,
+    TARGET_NODE,
+    TARGET_TCU_MESSAGE,
+    AttackKind,
     Fault,
     FaultContext,
     FaultError,
     FaultKind,
-    PlantFaultKind,
+    MessageSetKind,
+    ParamSpec,
     TxFrame,
+    _copy_msg,
+    _due,
+    _msg,
+    error_frame,
     register,
 )
 
-ATTACK_CHANNEL = "attack"
-MAX_FRAME_RATE_HZ = 4000.0
-TARGET_MESSAGES = "messages"  # a plant TX message, a comma-separated list of them, or "*"
-TARGET_TCU_MESSAGE = "tcu_message"
-TARGET_TCU = "tcu"
-TARGET_BUS = "bus"
-_EPS = 1e-9
-POLL_STEP_S = 0.001  # FaultKind.poll is called once per emulator millisecond
 
-#: Pseudo message spec for error-frame markers (unprotected, no signals).
-ERROR_FRAME_SPEC = MessageSpec(name="ERROR_FRAME", frame_id=0, length=0, senders=(), receivers=(),
-                               cycle_time_s=0.0, start_delay_s=0.0, data_id_list=None, signals=())
+@register("drop")
+class DropFault(FaultKind):
+    description = "frames of the target message are not sent"
+
+    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
+        return [] if self.targets_frame(frame) else None
 
 
-def _msg(frame_id: int, data: bytes, t_s: float, dlc: int | None = None, *, error: bool = False) -> can.Message:
-    return can.Message(arbitration_id=frame_id, data=data, dlc=len(data) if dlc is None else dlc,
-                       is_extended_id=False, timestamp=t_s, is_error_frame=error, channel=ATTACK_CHANNEL)
-
-
-def _marked(frame: TxFrame, data: bytes, t_s: float | None = None, dlc: int | None = None) -> TxFrame:
-    m = frame.msg
-    msg = _msg(m.arbitration_id, data, m.timestamp if t_s is None else t_s, dlc)
-    return TxFrame(frame.name, frame.spec, dict(frame.values), frame.counter, msg)
-
-
-def error_frame(t_s: float) -> TxFrame:
-    """An error-frame marker (python-can ``is_error_frame``) as a bus-layer frame."""
-    return TxFrame(ERROR_FRAME_SPEC.name, ERROR_FRAME_SPEC, {}, 0, _msg(0, b"", t_s, 0, error=True))
-
-
-def _due(elapsed_s: float, rate_hz: float) -> int:
-    """Frames of a ``rate_hz`` stream started at 0 that fall before the end of this poll step
-    (``poll`` runs every millisecond: the step covers ``[elapsed, elapsed + 1 ms)``)."""
-    return int(math.ceil((elapsed_s + POLL_STEP_S) * rate_hz - 1e-6))
-
-
-def is_attack_frame(msg: can.Message) -> bool:
-    return msg.channel == ATTACK_CHANNEL
-
-
-def protect(spec: MessageSpec, data: bytearray) -> bytes:
-    """Recompute the Profile 22 CRC of ``data`` in place (the CRC is public: anyone can)."""
-    if spec.data_id_list is not None and len(data) == spec.length:
-        e2e_p02_protect(data, spec.data_id_list, length=spec.length, increment_counter=False)
-    return bytes(data)
-
-
-def with_counter(spec: MessageSpec, data: bytes, counter: int) -> bytes:
-    b = bytearray(data)
-    b[1] = (b[1] & 0xF0) | (counter % COUNTER_MODULO)
-    return protect(spec, b)
-
-
-class AttackKind(FaultKind):
-    """Base of the kinds here: counts the frames it created or rewrote (``injected``)."""
+@register("silence_node")
+class SilenceNodeFault(FaultKind):
+    description = "no frame of any message the target node sends"
+    target_type = TARGET_NODE
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
-        self.injected = 0
+        self._names = frozenset(ctx.nodes[fault.target])
 
-    def _mark(self, frame: TxFrame, data: bytes, t_s: float | None = None, dlc: int | None = None) -> TxFrame:
-        self.injected += 1
-        return _marked(frame, data, t_s, dlc)
+    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
+        return [] if frame.name in self._names else None
 
 
-class MessageSetKind(AttackKind):
-    """Target: one plant message, a comma list, or ``*``."""
-
-    target_type = TARGET_MESSAGES
+@register("delay")
+class DelayFault(FaultKind):
+    description = "frames of the target message are held delay_ms before they are sent (order kept)"
+    params: ClassVar[ParamSpec] = {"delay_ms": (float, _REQUIRED)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
-        t = fault.target.strip()
-        names = list(ctx.tx_messages) if t == "*" else [n.strip() for n in t.split(",") if n.strip()]
-        bad = [n for n in names if n not in ctx.tx_messages]
-        if bad or not names:
-            raise FaultError(f"fault {fault.kind!r}: unknown message(s) {', '.join(bad) or t!r}; "
-                             f"valid: *, {', '.join(ctx.tx_messages)}")
-        self.names = frozenset(names)
+        if self.p["delay_ms"] < 0:
+            raise FaultError("fault 'delay': delay_ms must be ≥ 0")
+        self._held: deque[tuple[float, TxFrame]] = deque()
 
-    def targets_frame(self, frame: TxFrame) -> bool:
-        return frame.name in self.names
+    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
+        if not self.targets_frame(frame):
+            return None
+        self._held.append((t_s + self.p["delay_ms"] / 1000.0, frame))
+        return []
 
-
-class TcuSideFault:
-    """Mixin for kinds that also act on the TCU's side of the boundary (applied by the bench)."""
-
-    def tcu_send_error(self, t_s: float) -> BaseException | None:  # pragma: no cover - interface
-        return None
-
-    def tcu_rx_blocked(self, t_s: float) -> bool:  # pragma: no cover - interface
-        return False
+    def poll(self, t_s: float) -> list[TxFrame]:
+        out = []
+        while self._held and self._held[0][0] <= t_s + _EPS:
+            _, frame = self._held.popleft()
+            frame.msg = _copy_msg(frame.msg, timestamp=t_s)
+            out.append(frame)
+        return out
 
 
-# ---------------------------------------------------------------------------------- ordering
+@register("duplicate")
+class DuplicateFault(FaultKind):
+    description = "each frame of the target message is sent 1 + copies times (identical bytes)"
+    params: ClassVar[ParamSpec] = {"copies": (int, 1)}
+
+    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
+        if not self.targets_frame(frame):
+            return None
+        return [frame] + [frame.copy() for _ in range(max(0, self.p["copies"]))]
+
+
+@register("freeze_counter")
+class FreezeCounterFault(FaultKind):
+    description = ("the alive counter stays at the last value sent before the window (valid CRC), "
+                   "so the receiver sees REPEATED; the sender's sequence resumes afterwards")
+
+    def __init__(self, fault: Fault, ctx: FaultContext) -> None:
+        super().__init__(fault, ctx)
+        self._frozen: int | None = None
+
+    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
+        if not self.targets_frame(frame):
+            return None
+        if self._frozen is None:
+            last = self.ctx.last_counter.get(frame.name)
+            self._frozen = last if last is not None else frame.counter
+        if frame.counter == self._frozen:
+            return None
+        return [self.ctx.reencode(frame, self._frozen)]
+
+
+@register("corrupt_crc")
+class CorruptCrcFault(FaultKind):
+    description = "the E2E CHECKSUM byte of each frame of the target message is inverted"
+    params: ClassVar[ParamSpec] = {"xor": (int, 0xFF)}
+
+    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
+        if not self.targets_frame(frame):
+            return None
+        mask = self.p["xor"] & 0xFF or 0xFF
+        data = bytearray(frame.msg.data)
+        data[0] ^= mask
+        frame.msg = _copy_msg(frame.msg, bytes(data))
+        return [frame]
+
+
 @register("reorder")
 class ReorderFault(AttackKind):
     description = ("frames of the target are swapped pairwise: frame i (i mod every = 0) is held and sent right "
                    "after frame i+1 (every=2: every pair swapped)")
-    params = {"every": (int, 2)}
+    params: ClassVar[ParamSpec] = {"every": (int, 2)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -219,7 +186,7 @@ class _RandomFrameFault(MessageSetKind):
 @register("random_loss")
 class RandomLossFault(_RandomFrameFault):
     description = "each frame of the target message(s) (or *) is lost with probability p"
-    params = {"probability": (float, _REQUIRED), "seed": (int, 0)}
+    params: ClassVar[ParamSpec] = {"probability": (float, _REQUIRED), "seed": (int, 0)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -235,7 +202,7 @@ class RandomLossFault(_RandomFrameFault):
 @register("random_reorder")
 class RandomReorderFault(_RandomFrameFault):
     description = "each frame of the target message(s) (or *) is swapped with its message's next frame with probability p"
-    params = {"probability": (float, _REQUIRED), "seed": (int, 1)}
+    params: ClassVar[ParamSpec] = {"probability": (float, _REQUIRED), "seed": (int, 1)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -262,11 +229,10 @@ class RandomReorderFault(_RandomFrameFault):
         return []
 
 
-# ---------------------------------------------------------------------------------- content
 @register("counter_jump")
 class CounterJumpFault(AttackKind):
     description = "the alive counter jumps by `jump` at the window start and keeps the offset (valid CRC)"
-    params = {"jump": (int, 5)}
+    params: ClassVar[ParamSpec] = {"jump": (int, 5)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -277,13 +243,13 @@ class CounterJumpFault(AttackKind):
         if not self.targets_frame(frame) or not frame.spec.protected:
             return None
         counter = (frame.counter + self.p["jump"]) % COUNTER_MODULO
-        return [self._mark(frame, with_counter(frame.spec, bytes(frame.msg.data), counter))]
+        return [self._mark(frame, self.ctx.codec.with_counter(frame.spec, bytes(frame.msg.data), counter))]
 
 
 @register("bad_length")
 class BadLengthFault(AttackKind):
     description = "frames truncated or zero-padded to `length` bytes (DLC mismatch)"
-    params = {"length": (int, 7)}
+    params: ClassVar[ParamSpec] = {"length": (int, 7)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -301,7 +267,7 @@ class BadLengthFault(AttackKind):
 @register("bit_flip")
 class BitFlipFault(AttackKind):
     description = "`bits` random bit flips per frame; recompute_crc=true makes the CRC valid again (spoof)"
-    params = {"bits": (int, 1), "recompute_crc": (bool, False), "seed": (int, 0)}
+    params: ClassVar[ParamSpec] = {"bits": (int, 1), "recompute_crc": (bool, False), "seed": (int, 0)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -316,7 +282,7 @@ class BitFlipFault(AttackKind):
         lo = 8 if self.p["recompute_crc"] else 0  # the CRC byte is overwritten anyway
         for pos in self.rng.sample(range(lo, 8 * len(data)), min(self.p["bits"], 8 * len(data) - lo)):
             data[pos // 8] ^= 1 << (pos % 8)
-        out = protect(frame.spec, data) if self.p["recompute_crc"] else bytes(data)
+        out = self.ctx.codec.protect(frame.spec, data) if self.p["recompute_crc"] else bytes(data)
         return [self._mark(frame, out)]
 
 
@@ -324,7 +290,7 @@ class BitFlipFault(AttackKind):
 class SpoofFault(AttackKind):
     description = ("valid-E2E frames with changed signals (value, or scale*x+offset), rewritten in place or, "
                    "with inject=true, sent as an extra frame offset_ms after each genuine one (next counter)")
-    params = {"signals": (str, _REQUIRED), "value": (float, None), "scale": (float, 1.0), "offset": (float, 0.0),
+    params: ClassVar[ParamSpec] = {"signals": (str, _REQUIRED), "value": (float, None), "scale": (float, 1.0), "offset": (float, 0.0),
               "inject": (bool, False), "offset_ms": (int, 5)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
@@ -377,7 +343,7 @@ class SpoofFault(AttackKind):
 class ReplayFault(AttackKind):
     description = ("record the target's frames for record_s from the window start, re-send them from replay_at_s "
                    "(old counters and CRCs, old cadence); suppress_genuine silences the real sender meanwhile")
-    params = {"record_s": (float, 1.0), "replay_at_s": (float, _REQUIRED), "suppress_genuine": (bool, False)}
+    params: ClassVar[ParamSpec] = {"record_s": (float, 1.0), "replay_at_s": (float, _REQUIRED), "suppress_genuine": (bool, False)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -413,7 +379,7 @@ class ReplayFault(AttackKind):
 @register("flood")
 class FloodFault(AttackKind):
     description = f"rate_hz extra frames/s (≤ {MAX_FRAME_RATE_HZ:g}) on the target's ID or frame_id; payload copy|random|zeros"
-    params = {"rate_hz": (float, MAX_FRAME_RATE_HZ), "frame_id": (int, None), "payload": (str, "copy"),
+    params: ClassVar[ParamSpec] = {"rate_hz": (float, MAX_FRAME_RATE_HZ), "frame_id": (int, None), "payload": (str, "copy"),
               "seed": (int, 0)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
@@ -459,7 +425,7 @@ class FloodFault(AttackKind):
 class SpoofTcuFrameFault(AttackKind):
     description = "target = a TCU TX message: `count` frames with that ID and valid E2E, sent from the plant side"
     target_type = TARGET_TCU_MESSAGE
-    params = {"count": (int, 1)}
+    params: ClassVar[ParamSpec] = {"count": (int, 1)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -483,7 +449,7 @@ class SpoofTcuFrameFault(AttackKind):
 @register("error_frames")
 class ErrorFramesFault(MessageSetKind):
     description = "error-frame markers at rate_hz; each target frame (or *) lost with probability `loss`"
-    params = {"rate_hz": (float, 1000.0), "loss": (float, 0.0), "seed": (int, 0)}
+    params: ClassVar[ParamSpec] = {"rate_hz": (float, 1000.0), "loss": (float, 0.0), "seed": (int, 0)}
 
     def __init__(self, fault: Fault, ctx: FaultContext) -> None:
         super().__init__(fault, ctx)
@@ -509,41 +475,6 @@ class ErrorFramesFault(MessageSetKind):
         return out
 
 
-@register("bus_off")
-class BusOffFault(AttackKind, TcuSideFault):
-    description = ("the TCU's CAN controller is bus-off for the window: no frame to or from the TCU, "
-                   "error-frame markers at the start, send() raises CanOperationError")
-    target_type = TARGET_TCU
-    params = {"error_frames": (int, 32)}
-
-    def __init__(self, fault: Fault, ctx: FaultContext) -> None:
-        super().__init__(fault, ctx)
-        if fault.target != "TCU":
-            raise FaultError("fault 'bus_off': target must be TCU")
-        self._markers_sent = False
-        self.dropped = 0
-
-    def on_frame(self, frame: TxFrame, t_s: float) -> list[TxFrame] | None:
-        self.dropped += 1
-        return []
-
-    def poll(self, t_s: float) -> list[TxFrame]:
-        if self._markers_sent or not self.fault.active(t_s):
-            return []
-        self._markers_sent = True
-        self.injected += self.p["error_frames"]
-        return [error_frame(t_s) for _ in range(self.p["error_frames"])]
-
-    def send_error(self, msg: can.Message, t_s: float) -> BaseException | None:
-        return can.CanOperationError("bus-off (emulated)")
-
-    def tcu_send_error(self, t_s: float) -> BaseException | None:
-        return can.CanOperationError("bus-off (emulated)") if self.fault.active(t_s) else None
-
-    def tcu_rx_blocked(self, t_s: float) -> bool:
-        return self.fault.active(t_s)
-
-
 @register("send_error")
 class SendErrorFault(MessageSetKind):
     description = "the plant shell's send() raises CanOperationError for the target message(s) (or *)"
@@ -555,64 +486,3 @@ class SendErrorFault(MessageSetKind):
             return can.CanOperationError("send() failed (injected)")
         return None
 
-
-@register("tcu_send_error")
-class TcuSendErrorFault(AttackKind, TcuSideFault):
-    description = "target TCU: its send() raises OSError in every `every`-th cycle of the window (applied by the bench)"
-    target_type = TARGET_TCU
-    params = {"every": (int, 1)}
-
-    def __init__(self, fault: Fault, ctx: FaultContext) -> None:
-        super().__init__(fault, ctx)
-        if fault.target != "TCU" or self.p["every"] < 1:
-            raise FaultError("fault 'tcu_send_error': target must be TCU and every ≥ 1")
-        self._n = 0
-
-    def tcu_send_error(self, t_s: float) -> BaseException | None:
-        if not self.fault.active(t_s):
-            return None
-        self._n += 1
-        if (self._n - 1) % self.p["every"]:
-            return None
-        self.injected += 1
-        return OSError(105, "No buffer space available (injected)")
-
-    def tcu_rx_blocked(self, t_s: float) -> bool:
-        return False
-
-
-# ---------------------------------------------------------------------------------- plant
-@register("clutch_jam")
-class ClutchJamFault(PlantFaultKind):
-    description = "the clutch actuator jams where it is, without the CAS fault flag (silent stuck; rate limit 0)"
-    target_type = TARGET_CLUTCH
-
-    def __init__(self, fault: Fault, ctx: FaultContext) -> None:
-        super().__init__(fault, ctx)
-        self._saved: dict[int, float] = {}
-
-    @staticmethod
-    def _actuator(plant: Any, c: int) -> Any:
-        return plant._clutch[c - 1]  # noqa: SLF001 - the emulator's own plant, no public hook for this
-
-    def start(self, plant: Any, t_s: float) -> None:
-        for c in CLUTCH_TARGETS[self.fault.target]:
-            act = self._actuator(plant, c)
-            self._saved[c] = act.rate_mm_s
-            act.rate_mm_s = 0.0
-            act._h = -1.0  # noqa: SLF001 - invalidate its cached step constants
-
-    def end(self, plant: Any, t_s: float) -> None:
-        for c, rate in self._saved.items():
-            act = self._actuator(plant, c)
-            act.rate_mm_s = rate
-            act._h = -1.0  # noqa: SLF001
-
-
-def attack_kinds(schedule: Any) -> list[FaultKind]:
-    """The kinds of a :class:`~plant_emulator.faults.FaultSchedule` defined in this module."""
-    return [k for k in schedule.kinds if isinstance(k, (AttackKind, ClutchJamFault))]
-
-
-def tcu_side_kinds(schedule: Any) -> list[TcuSideFault]:
-    return [k for k in schedule.kinds if isinstance(k, TcuSideFault)]
