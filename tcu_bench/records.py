@@ -22,13 +22,13 @@ from typing import Any
 import can
 import numpy as np
 
+from .errors import BenchError
+
 LOG_FORMATS = ("blf", "asc", "log", "mf4")
 #: Columns holding text (not converted to floats).
 TEXT_COLUMNS = frozenset({"shift_phase"})
 
 
-class BenchError(RuntimeError):
-    """A bench run could not be set up or written (message says why)."""
 
 
 # ---------------------------------------------------------------------------------------------

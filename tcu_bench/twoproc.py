@@ -48,6 +48,8 @@ from typing import Any, Sequence
 from hevcan import messages as M
 from hevcan.codec import CanCodec
 
+from .errors import BenchError
+
 DEFAULT_GROUP = "ff11::4843:5531"  # == hevcan.busfactory.DEFAULT_MULTICAST_GROUP
 TCU_READY_MARK = "tcu-service: running on"
 LOGGER_READY_MARK = "Connected to"
@@ -61,8 +63,8 @@ SENSOR_IDS = (_CODEC.spec(M.ESC_WHEEL_SPEEDS).frame_id, _CODEC.spec(M.TSS_SHAFTS
 CMD_ID = _CODEC.spec(M.TCU_MOTOR_TORQUE_REQ).frame_id
 
 
-class TwoProcError(RuntimeError):
-    pass
+class TwoProcError(BenchError):
+    """A two-process run could not be set up or did not produce its files."""
 
 
 # ----------------------------------------------------------------------------------- namespace

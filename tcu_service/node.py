@@ -71,6 +71,8 @@ class TcuNode:
         """Feed a received frame; return the supervisor's verdict on it."""
         verdict = self.supervisor.on_message(msg, t_s)
         self.verdicts[verdict] = self.verdicts.get(verdict, 0) + 1
+        if verdict is FrameVerdict.WRONG_FORMAT:  # not the DBC message of its ID: ignored, counted
+            return verdict
         if verdict is FrameVerdict.INTRUSION:
             self.ladder.report_intrusion(t_s, msg.arbitration_id)
             return verdict

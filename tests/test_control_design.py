@@ -164,9 +164,11 @@ def test_tcu_service_design_command_reports_and_rejects_bad_usage(tmp_path, caps
     assert tcu_service_main(["design", "--shift", "4-5", "--json", str(jf)]) == 0
     assert json.loads(jf.read_text())["shift"] == "4-5"
     capsys.readouterr()
-    assert tcu_service_main(["design", "--shift", "1-3"]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse: usage line + one error line, exit 2
+        tcu_service_main(["design", "--shift", "1-3"])
+    assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "invalid shift" in err and len(err.strip().splitlines()) == 1
+    assert "invalid shift" in err.strip().splitlines()[-1] and "Traceback" not in err
     assert tcu_service_main(["design", "--all", "--shift", "2-3"]) == 2
     assert tcu_service_main(["design", "--out-dir", str(tmp_path)]) == 2
     assert "--all" in capsys.readouterr().err
