@@ -90,7 +90,7 @@ class Emulator:
         engine0, motor0 = hcu.split(scenario.driver_demand_at(0.0))
         initial = InitialState(
             gear=scenario.initial_gear or 1,
-            vehicle_speed_kmh=scenario.initial_speed_kmh,
+            vehicle_speed_kmh=scenario.start_speed_kmh(),
             engine_torque_nm=engine0,
             motor_torque_nm=motor0,
             coast=scenario.coast,

@@ -10,6 +10,9 @@ Schema (all sections optional except ``[scenario]``; units in the key names)::
     duration_s = 3.5                       # run length (the emulator's finished())
     initial_gear = 1                       # 0 = neutral, clutches open, car coasting
     initial_speed_kmh = 21.0
+    request_input_speed_rpm = 2800.0       # optional, instead of initial_speed_kmh: the start
+                                           # speed is solved so the input speed is this at the
+                                           # first gear event (plant_emulator.launch)
     driver_torque_nm = 100.0               # DriverTorqueDemand (T_e + T_m at the input)
     motor_base_torque_nm = 0.0             # HCU split: engine = clip(demand - base, 0, T_e,max)
     inertia_phase_time_ms = 400.0          # InertiaPhaseTimeTarget
@@ -69,6 +72,7 @@ class Scenario:
     duration_s: float = 3.5
     initial_gear: int = 1
     initial_speed_kmh: float = 21.0
+    request_input_speed_rpm: float = 0.0  # > 0: start speed solved from it (start_speed_kmh)
     driver_torque_nm: float = 100.0
     motor_base_torque_nm: float = 0.0
     inertia_phase_time_ms: float = 400.0
@@ -106,6 +110,29 @@ class Scenario:
                     break
         return self.driver_torque_nm * f
 
+    def start_speed_kmh(self) -> float:
+        """Vehicle speed at ``t = 0``: ``initial_speed_kmh``, or with ``request_input_speed_rpm``
+        set the speed solved so the input speed at the shift request equals it
+        (:func:`plant_emulator.launch.solve_start_speed_kmh`)."""
+        if self.request_input_speed_rpm <= 0.0:
+            return self.initial_speed_kmh
+        from .launch import request_time_s, solve_start_speed_kmh
+
+        t_req = request_time_s(self.initial_gear, self.events)
+        if t_req is None or self.initial_gear == 0:
+            raise ScenarioError(
+                f"scenario {self.name!r}: request_input_speed_rpm needs an initial gear 1..{GEAR_COUNT} "
+                "and a gear event that changes it"
+            )
+        v = solve_start_speed_kmh(self.plant, self.initial_gear, self.request_input_speed_rpm, t_req,
+                                  self.driver_demand_at, self.motor_base_torque_nm)
+        if not 0.0 < v <= 250.0:
+            raise ScenarioError(
+                f"scenario {self.name!r}: an input speed of {self.request_input_speed_rpm:g} rpm at the "
+                f"request ({t_req:g} s) needs a start speed of {v:.1f} km/h (must be 0..250)"
+            )
+        return v
+
     @property
     def coast(self) -> bool:
         """Neutral start: both shafts in neutral, clutches open."""
@@ -122,6 +149,7 @@ SCENARIO_KEYS: dict[str, type] = {
     "duration_s": float,
     "initial_gear": int,
     "initial_speed_kmh": float,
+    "request_input_speed_rpm": float,
     "driver_torque_nm": float,
     "motor_base_torque_nm": float,
     "inertia_phase_time_ms": float,
@@ -218,6 +246,9 @@ def _check_scenario(s: Scenario) -> Scenario:
         raise ScenarioError(f"scenario {s.name!r}: initial_gear must be 0..{GEAR_COUNT}, got {s.initial_gear}")
     if not 0 <= s.initial_speed_kmh <= 250:
         raise ScenarioError(f"scenario {s.name!r}: initial_speed_kmh must be 0..250, got {s.initial_speed_kmh}")
+    if s.request_input_speed_rpm < 0:
+        raise ScenarioError(f"scenario {s.name!r}: request_input_speed_rpm must be >= 0 (0 = use "
+                            f"initial_speed_kmh), got {s.request_input_speed_rpm}")
     for ev in s.events:
         if not 0 <= ev.target_gear <= GEAR_COUNT:
             raise ScenarioError(f"scenario {s.name!r}: event target_gear must be 0..{GEAR_COUNT}, got {ev.target_gear}")
@@ -243,6 +274,10 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str | tuple[str, Any
             top["seed"] = _coerce(key, int, value)
         elif section == "scenario":
             top[name] = _coerce(key, want, value)
+            if name == "initial_speed_kmh" and "request_input_speed_rpm" not in top:
+                top["request_input_speed_rpm"] = 0.0  # an explicit start speed wins over the solve
+            elif name == "request_input_speed_rpm" and "initial_speed_kmh" in top and top[name] > 0:
+                raise ScenarioError("give scenario.initial_speed_kmh or scenario.request_input_speed_rpm, not both")
         else:
             default_len = len(getattr(scenario.plant, name)) if want is tuple else None
             plant_changes[name] = _coerce(key, want, value, default_len)
@@ -330,6 +365,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         kwargs["faults"] = tuple(faults)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
+    if "initial_speed_kmh" in kwargs and kwargs.get("request_input_speed_rpm", 0.0) > 0:
+        raise ScenarioError(f"{source}: give scenario.initial_speed_kmh or scenario.request_input_speed_rpm, not both")
     kwargs.setdefault("name", Path(source.split(" ")[0]).stem)
     return _check_scenario(Scenario(source=source, **kwargs))
 
