@@ -6,6 +6,8 @@
                        [--set KEY=VALUE ...] [--out DIR] [--log-format blf|asc|log|mf4]
                        [--realtime] [--seed N]
     tcu-bench compare  [--scenario NAME|FILE] [--set KEY=VALUE ...] [--out DIR] [--seed N]
+    tcu-bench campaign SPEC.toml [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--resume]
+                       [--keep CASE_IDS] [--keep-failed]
 
 ``simulate`` writes ``DIR/kpis.json``, ``DIR/trace.csv``, ``DIR/can.<fmt>`` and ``DIR/shift.png``
 and prints a KPI table. ``compare`` runs H∞ and PD with feed-forward error 0 and 0.3 and writes
@@ -69,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Closed-loop bench: plant emulator + TCU on a virtual CAN bus, in deterministic "
                     "simulated time (default) or real time; shift KPIs, trace, CAN log and plots.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="{simulate,compare,attack}")
+    sub = parser.add_subparsers(dest="command", metavar="{simulate,compare,attack,campaign}")
     sub.required = True
     sim = sub.add_parser("simulate", help="one closed-loop shift → kpis.json, trace.csv, can.<fmt>, shift.png")
     _common(sim)
@@ -85,7 +87,15 @@ def build_parser() -> argparse.ArgumentParser:
     from tcu_bench.attack import add_subparser as add_attack_subparser
 
     add_attack_subparser(sub)
+    add_campaign_subparser(sub)
     return parser
+
+
+def add_campaign_subparser(sub) -> None:
+    """``tcu-bench campaign`` (tcu_bench.campaign.command)."""
+    from tcu_bench.campaign.command import add_parser
+
+    add_parser(sub)
 
 
 def scenario_label(name_or_path: str) -> str:
@@ -210,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return cmd_simulate(args)
-        if args.command == "attack":
+        if args.command in ("attack", "campaign"):
             return args.func(args)
         return cmd_compare(args)
     except UsageError as exc:
