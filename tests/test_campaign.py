@@ -2,7 +2,8 @@
 local workers, on an external ``dask scheduler`` + ``dask worker`` cluster, with a worker killed
 mid-run and after an interrupted run finished with ``--resume``; a case that raises is a row.
 
-Every process a test starts is bounded in time and stopped by its PID; Dask binds 127.0.0.1.
+Every process a test starts is bounded in time and stopped by its PID; Dask binds 127.0.0.1. The
+tests that start Dask processes are in the ``realtime`` (process) tier: ``pytest -m realtime``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ REPO = Path(__file__).resolve().parents[1]
 SCHEDULER_CMD = [sys.executable, "-m", "distributed.cli.dask_scheduler"]  # = dask scheduler
 WORKER_CMD = [sys.executable, "-m", "distributed.cli.dask_worker"]  # = dask worker
 N_CASES = 6  # 2 cases per template; the third template raises
+#: the tests that start Dask worker processes belong to the process tier (-m realtime)
+REALTIME = pytest.mark.realtime
 
 RAISING_TEMPLATE = """\
 [scenario]
@@ -159,6 +162,7 @@ def test_of_nominal_factors_scale_the_template_value() -> None:
 # ---------------------------------------------------------------------------------------------
 # the campaign itself
 # ---------------------------------------------------------------------------------------------
+@REALTIME
 def test_reference_table_summary_report_and_error_rows(reference, spec_path) -> None:
     out, rows = reference
     assert [r["case_id"] for r in rows] == list(range(N_CASES))
@@ -185,6 +189,7 @@ def test_reference_table_summary_report_and_error_rows(reference, spec_path) -> 
         k: rows[0][k] for k in ("inertia_phase_s", "peak_jerk_m_s3")}
 
 
+@REALTIME
 def test_a_row_equals_the_simulate_run_of_its_reproduce_command(reference, tmp_path, capsys) -> None:
     _, rows = reference
     row = rows[1]  # upshift_3_4, a solved start speed
@@ -199,6 +204,7 @@ def test_a_row_equals_the_simulate_run_of_its_reproduce_command(reference, tmp_p
         assert row[k] == (" ".join(v) if isinstance(v, list) else v), k
 
 
+@REALTIME
 def test_one_worker_after_an_interrupt_and_resume_gives_the_same_table(reference, spec_path, tmp_path) -> None:
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "tcu_bench", "campaign", str(spec_path), "--out", str(out), "--workers", "1",
@@ -273,6 +279,7 @@ def external_cluster(tmp_path_factory):
         _stop(procs[:1])
 
 
+@REALTIME
 def test_external_scheduler_gives_the_same_table(reference, spec_path, external_cluster, tmp_path, monkeypatch) -> None:
     address, _ = external_cluster
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", address)  # the environment variable works like --scheduler
@@ -282,6 +289,7 @@ def test_external_scheduler_gives_the_same_table(reference, spec_path, external_
     assert json.loads((out / "summary.json").read_text())["execution"]["workers"] == 2
 
 
+@REALTIME
 def test_a_worker_killed_mid_run_is_recomputed_and_the_table_is_the_same(reference, spec_path, external_cluster,
                                                                           tmp_path) -> None:
     address, client = external_cluster
