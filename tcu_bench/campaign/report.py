@@ -197,8 +197,8 @@ def fig_histograms(spec: CampaignSpec, rows) -> bytes | None:
             ax.hist([vals[ok], vals[~ok]], bins=bins, stacked=True, color=[PASS_COLOR, FAIL_COLOR],
                     label=["pass", "fail"])
         _limit_lines(ax, lim, vertical=True)
-        y = sum(1 for r in rows if r.get(f"pass.{lim.kpi}")) / max(1, len(rows))
-        ax.set_title(f"{lim.kpi}\n{lim.describe()}: yield {_pct(y)}" + (f", {missing} n/a" if missing else ""), fontsize=9)
+        share = sum(1 for r in rows if r.get(f"pass.{lim.kpi}")) / max(1, len(rows))
+        ax.set_title(f"{lim.kpi}\n{lim.describe()}: yield {_pct(share)}" + (f", {missing} n/a" if missing else ""), fontsize=9)
         ax.set_ylabel("cases")
         ax.legend(fontsize=8)
     fig.suptitle(f"{spec.name}: KPI distributions (dashed = limits)", fontsize=11)
@@ -278,8 +278,8 @@ def fig_failure_map(spec: CampaignSpec, rows, params: list[str]) -> bytes | None
     for ax, (kind, p) in zip(axes.flat, panels):
         if kind == "cat":
             keys = sorted({str(r[p]) for r in rows})
-            rate = [1 - np.mean([r["pass"] for r in rows if str(r[p]) == k]) for k in keys]
-            ax.bar(range(len(keys)), rate, color=FAIL_COLOR)
+            cat_rate = [1 - np.mean([r["pass"] for r in rows if str(r[p]) == k]) for k in keys]
+            ax.bar(range(len(keys)), cat_rate, color=FAIL_COLOR)
             ax.set_xticks(range(len(keys)), keys, fontsize=7, rotation=30 if len(keys) > 4 else 0)
         else:
             x = np.array([float(r[p]) for r in rows])

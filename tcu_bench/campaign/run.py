@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 from .draw import Case
 from .spec import Limit
 
@@ -141,13 +143,7 @@ def warm_up(controllers: Sequence[tuple[str, float]] = (("hinf", 0.0),)) -> int:
     return os.getpid()
 
 
-try:
-    from distributed.diagnostics.plugin import WorkerPlugin
-except ImportError:  # pragma: no cover — distributed is a dependency
-    WorkerPlugin = object  # type: ignore[assignment,misc]
-
-
-class WarmUp(WorkerPlugin):  # type: ignore[misc]
+class WarmUp(WorkerPlugin):
     """Worker plugin: :func:`warm_up` on every worker, also on workers that join later."""
 
     name = "tcu-campaign-warm-up"

@@ -123,6 +123,7 @@ class Limit:
             return abs(value - mid) / half - 1.0 if half > 0 else abs(value - mid)
         if hi is not None:
             return (value - hi) / (abs(hi) or 1.0)
+        assert lo is not None
         return (lo - value) / (abs(lo) or 1.0)
 
     def describe(self) -> str:
