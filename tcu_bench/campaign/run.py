@@ -144,14 +144,26 @@ def warm_up(controllers: Sequence[tuple[str, float]] = (("hinf", 0.0),)) -> int:
 
 
 class WarmUp(WorkerPlugin):
-    """Worker plugin: :func:`warm_up` on every worker, also on workers that join later."""
+    """Worker plugin: :func:`warm_up` on every worker, also on workers that join later.
+
+    ``ignore_sigint`` (local clusters only): the workers, children of this process, ignore
+    SIGINT, so a Ctrl-C in the terminal stops the campaign through the client (which writes the
+    rows and closes the cluster) instead of killing every worker mid-task.
+    """
 
     name = "tcu-campaign-warm-up"
 
-    def __init__(self, controllers: Sequence[tuple[str, float]]) -> None:
+    def __init__(self, controllers: Sequence[tuple[str, float]], ignore_sigint: bool = False) -> None:
         self.controllers = tuple(controllers)
+        self.ignore_sigint = ignore_sigint
 
-    def setup(self, worker) -> None:  # noqa: D401
+    def setup(self, worker) -> None:
+        if self.ignore_sigint:
+            import signal
+            import threading
+
+            if threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
         warm_up(self.controllers)
 
 
@@ -265,12 +277,12 @@ def execute(
     from distributed import as_completed
 
     stats = ExecStats(scheduler=scheduler or "LocalCluster")
-    t0 = time.perf_counter()
+    t0 = t1 = time.perf_counter()
     client, cluster = make_client(scheduler, workers)
     futures = []
     bar = None
     try:
-        client.register_plugin(WarmUp(controllers))
+        client.register_plugin(WarmUp(controllers, ignore_sigint=cluster is not None))
         if scheduler:
             client.wait_for_workers(1, timeout=60)
         stats.workers = sum(client.nthreads().values())
@@ -304,7 +316,7 @@ def execute(
         stats.wall_s = time.perf_counter() - t1
     except KeyboardInterrupt:
         stats.interrupted = True
-        stats.wall_s = time.perf_counter() - t0
+        stats.wall_s = time.perf_counter() - t1
     finally:
         if bar is not None:
             bar.close()
