@@ -274,13 +274,13 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str | tuple[str, Any
             top["seed"] = _coerce(key, int, value)
         elif section == "scenario":
             top[name] = _coerce(key, want, value)
-            if name == "initial_speed_kmh" and "request_input_speed_rpm" not in top:
-                top["request_input_speed_rpm"] = 0.0  # an explicit start speed wins over the solve
-            elif name == "request_input_speed_rpm" and "initial_speed_kmh" in top and top[name] > 0:
-                raise ScenarioError("give scenario.initial_speed_kmh or scenario.request_input_speed_rpm, not both")
         else:
             default_len = len(getattr(scenario.plant, name)) if want is tuple else None
             plant_changes[name] = _coerce(key, want, value, default_len)
+    if "initial_speed_kmh" in top:  # an explicit start speed replaces a solved one
+        if top.get("request_input_speed_rpm", 0.0) > 0:
+            raise ScenarioError("give scenario.initial_speed_kmh or scenario.request_input_speed_rpm, not both")
+        top["request_input_speed_rpm"] = 0.0
     plant = dataclasses.replace(scenario.plant, **plant_changes) if plant_changes else scenario.plant
     return _check_scenario(dataclasses.replace(scenario, plant=plant, **top))
 

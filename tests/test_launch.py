@@ -70,8 +70,10 @@ def test_an_explicit_start_speed_override_replaces_the_solve() -> None:
     assert s.request_input_speed_rpm == 0.0 and s.start_speed_kmh() == 50.0
     s = load_scenario("upshift_2_3", ["scenario.request_input_speed_rpm=3000"])
     assert s.start_speed_kmh() != 37.0
-    with pytest.raises(ScenarioError, match="not both"):
-        load_scenario("upshift_2_3", ["scenario.initial_speed_kmh=30", "scenario.request_input_speed_rpm=3000"])
+    for both in (["scenario.initial_speed_kmh=30", "scenario.request_input_speed_rpm=3000"],
+                 ["scenario.request_input_speed_rpm=3000", "scenario.initial_speed_kmh=30"]):
+        with pytest.raises(ScenarioError, match="not both"):
+            load_scenario("upshift_2_3", both)
 
 
 def test_bad_request_speed_settings_are_one_clear_error() -> None:
