@@ -10,15 +10,14 @@ import pytest
 from plant_emulator.driveline import InitialState, Plant
 from plant_emulator.params import PlantParams
 from plant_emulator.scenario import ScenarioError, load_scenario, parse_scenario, valid_keys
-from tcu_bench import harness as H
+from tcu_bench.lockstep import run_case
 
 GEAR_PAIRS = ((1, 2), (2, 3), (3, 4), (4, 5), (5, 6))
 
 
 def _input_speed_rpm_at(name: str, overrides: list[str], t_s: float) -> float:
     """Closed-loop lockstep run up to just after ``t_s``; the true input (engine) speed at ``t_s``."""
-    r = H.run(H.RunConfig(scenario=name, overrides=tuple(overrides), duration_s=t_s + 0.02))
-    tr = r.trace()
+    tr = run_case(name, overrides=overrides, duration_s=t_s + 0.02).trace
     i = int(np.argmin(np.abs(tr["time_s"] - t_s)))
     assert tr["time_s"][i] == pytest.approx(t_s)
     return float(tr["engine_speed_rad_s"][i]) * 30.0 / math.pi

@@ -40,22 +40,18 @@ MAX_AUTO_BATCH = 8
 # one case
 # ----------------------------------------------------------------------------------------------
 def run_one(case: Case):
-    """Run ``case`` in lockstep in memory; the bench's ``RunResult`` (``.kpis`` = ``kpis.json``).
+    """Run ``case`` in lockstep in memory (``tcu_bench.lockstep.run_case``; no file is written):
+    the same inputs and code path as ``tcu-bench simulate`` with the case's reproduce command.
+    Returns the bench's ``RunResult`` (``.kpis`` is the ``kpis.json`` content)."""
+    from ..lockstep import run_case
 
-    Same inputs, same code path as ``tcu-bench simulate`` with the case's reproduce command.
-    """
-    from .. import harness as H
-
-    cfg = H.RunConfig(scenario=case.template, controller=case.controller, ff_error=case.ff_error,
-                      overrides=tuple(case.overrides))
-    scenario = H.load_scenario(cfg.scenario, cfg.all_overrides())
-    return H.run(cfg, scenario=scenario)
+    return run_case(case.template, case.controller, case.ff_error, overrides=case.overrides)
 
 
 def gear_pair_of(template: str) -> str:
-    from .. import harness as H
+    from ..lockstep import gears_of
 
-    g0, g1 = H.gears_of(_template_scenario(template))
+    g0, g1 = gears_of(_template_scenario(template))
     return f"{g0}->{g1}"
 
 
@@ -135,11 +131,11 @@ def run_batch(cases: Sequence[Case], limits: Sequence[Limit], keep_ids: frozense
 
 
 def warm_up(controllers: Sequence[tuple[str, float]] = (("hinf", 0.0),)) -> int:
-    """Import the bench and build the controller designs (cached per process); the PID."""
-    from .. import harness as H
+    """Import the bench and build the TCU node (its designs are cached per process); the PID."""
+    from ..lockstep import make_tcu_node
 
     for ctrl, ff in controllers:
-        H.make_tcu_node(ctrl, ff)
+        make_tcu_node(ctrl, ff)
     return os.getpid()
 
 
