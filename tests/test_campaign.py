@@ -131,6 +131,16 @@ def test_a_value_the_scenario_rejects_is_a_spec_error() -> None:
         parse_spec(BASE + '"scenario.initial_gear" = { choice = [1, 9] }\n')
 
 
+def test_limits_pass_inclusive_bounds_and_fail_missing_kpis() -> None:
+    spec = parse_spec(BASE + '[limits]\ninertia_phase_s = { min = 0.32, max = 0.48 }\n'
+                             'shift_completed = { equals = true }\npeak_jerk_m_s3 = { max = 10.0 }\n')
+    band, done, jerk = spec.limits
+    assert band.passes(0.32) and band.passes(0.48) and not band.passes(0.481) and not band.passes(None)
+    assert done.passes(True) and not done.passes(False) and not done.passes(None)
+    assert jerk.passes(10.0) and not jerk.passes(10.5) and not jerk.passes(True)
+    assert band.badness(0.40) < band.badness(0.47) < 0 < band.badness(0.50) < band.badness(None)
+
+
 # ---------------------------------------------------------------------------------------------
 # deterministic draws
 # ---------------------------------------------------------------------------------------------
