@@ -7,6 +7,8 @@
                        [--realtime] [--transport inprocess|virtual] [--seed N]
     tcu-bench compare  [--scenario NAME|FILE] [--set KEY=VALUE ...] [--out DIR] [--seed N]
     tcu-bench attack   [--case NAME ...] [--json FILE] [--list]
+    tcu-bench campaign SPEC.toml [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--resume]
+                       [--keep CASE_IDS] [--keep-failed]
 
 ``simulate`` writes ``DIR/kpis.json``, ``DIR/trace.csv``, ``DIR/can.<fmt>`` and ``DIR/shift.png``
 and prints a KPI table. ``compare`` runs H∞ and PD with feed-forward error 0 and 0.3 and writes
@@ -27,14 +29,14 @@ from collections.abc import Sequence
 from hevcan.cliutil import EXIT_CODES_EPILOG, EXIT_FAILED, EXIT_OK, EXIT_USAGE, run_main
 from hevcan.errors import BusOpenError
 
-from .subparsers import attack, compare, simulate
+from .subparsers import attack, campaign, compare, simulate
 from .subparsers.common import default_out, scenario_label  # noqa: F401  (public helpers)
 from .subparsers.compare import COMPARE_RUNS, compare_markdown  # noqa: F401
 from .subparsers.simulate import write_run_outputs  # noqa: F401
 
 PROG = "tcu-bench"
 #: the command modules, in ``--help`` order
-COMMANDS = (simulate, compare, attack)
+COMMANDS = (simulate, compare, attack, campaign)
 
 __all__ = ["COMMANDS", "EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]  # and SUMMARY_KEYS (lazy)
 
@@ -83,6 +85,24 @@ def _main(argv: Sequence[str] | None) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     return run_main(PROG, _main, argv, bus_errors=(BusOpenError,))
+
+    parser = build_parser()
+    args = parser.parse_args(argv)  # exits 2 on bad usage
+    try:
+        if args.command == "simulate":
+            return cmd_simulate(args)
+        if args.command in ("attack", "campaign"):
+            return args.func(args)
+        return cmd_compare(args)
+    except UsageError as exc:
+        print(f"tcu-bench: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("tcu-bench: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a run failed: one line, non-zero
+        print(f"tcu-bench: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAIL
 
 
 if __name__ == "__main__":  # pragma: no cover
