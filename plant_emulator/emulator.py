@@ -97,7 +97,7 @@ class Emulator:
         engine0, motor0 = hcu.split(scenario.driver_demand_at(0.0))
         initial = InitialState(
             gear=scenario.initial_gear or 1,
-            vehicle_speed_kmh=scenario.initial_speed_kmh,
+            vehicle_speed_kmh=scenario.start_speed_kmh(),
             engine_torque_nm=engine0,
             motor_torque_nm=motor0,
             coast=scenario.coast,
@@ -140,6 +140,8 @@ class Emulator:
         self.inputs: PlantInputs | None = None
         self._cmd_dirty = True
         self._cmd_recheck_s = 0.0
+        self._commands: ReceivedCommands | None = None
+
         self.holding = False  # start-up hold: scenario clock at 0 until release()
         self.scenario_start_s = 0.0  # bus time at which the scenario time is 0
         self.safe_state_seen_s: float | None = None  # first TCU_Status with SHIFT_PHASE SAFE_STATE
@@ -164,6 +166,7 @@ class Emulator:
     def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict:
         """A frame received from the bus at ``t_s`` (TCU commands go through E2E supervision)."""
         verdict = self.rx.on_message(msg, t_s)
+        self._commands = None  # a received frame may change what last_commands reports
         if msg.arbitration_id in self._cmd_ids:
             self._cmd_dirty = True
         elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
@@ -298,6 +301,13 @@ class Emulator:
 
     @property
     def last_commands(self) -> ReceivedCommands:
+        """The TCU frames as last received (cached until the next received frame)."""
+        cmd = self._commands
+        if cmd is None:
+            cmd = self._commands = self._parse_commands()
+        return cmd
+
+    def _parse_commands(self) -> ReceivedCommands:
         st = self.rx.statuses()
         kw: dict[str, Any] = {}
         v = st[plantcan.TCU_MOTOR_TORQUE_REQ].values
@@ -366,13 +376,20 @@ class Emulator:
 def transmitting_gear(truth: PlantTruth) -> int:
     """Gear carrying the torque: the engaged gear behind a locked clutch, else behind the clutch
     transmitting more torque, else 0."""
-    if truth.clutch1_locked and truth.shaft1_gear:
-        return truth.shaft1_gear
-    if truth.clutch2_locked and truth.shaft2_gear:
-        return truth.shaft2_gear
-    a1, a2 = abs(truth.clutch1_torque_nm), abs(truth.clutch2_torque_nm)
-    if a1 >= a2 and a1 > 0 and truth.shaft1_gear:
-        return truth.shaft1_gear
-    if a2 > 0 and truth.shaft2_gear:
-        return truth.shaft2_gear
+    return transmitting_gear_of(truth.clutch1_locked, truth.shaft1_gear, truth.clutch1_torque_nm,
+                                truth.clutch2_locked, truth.shaft2_gear, truth.clutch2_torque_nm)
+
+
+def transmitting_gear_of(locked1: bool, gear1: int, torque1_nm: float,
+                         locked2: bool, gear2: int, torque2_nm: float) -> int:
+    """:func:`transmitting_gear` on plain values (per clutch: locked, engaged gear, torque)."""
+    if locked1 and gear1:
+        return gear1
+    if locked2 and gear2:
+        return gear2
+    a1, a2 = abs(torque1_nm), abs(torque2_nm)
+    if a1 >= a2 and a1 > 0 and gear1:
+        return gear1
+    if a2 > 0 and gear2:
+        return gear2
     return 0

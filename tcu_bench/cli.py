@@ -4,9 +4,11 @@
 
     tcu-bench simulate [--scenario NAME|FILE] [--controller hinf|pd] [--ff-error F]
                        [--set KEY=VALUE ...] [--out DIR] [--log-format blf|asc|log|mf4]
-                       [--realtime] [--seed N]
+                       [--realtime] [--transport inprocess|virtual] [--seed N]
     tcu-bench compare  [--scenario NAME|FILE] [--set KEY=VALUE ...] [--out DIR] [--seed N]
     tcu-bench attack   [--case NAME ...] [--json FILE] [--list]
+    tcu-bench campaign SPEC.toml [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--resume]
+                       [--keep CASE_IDS] [--keep-failed]
 
 ``simulate`` writes ``DIR/kpis.json``, ``DIR/trace.csv``, ``DIR/can.<fmt>`` and ``DIR/shift.png``
 and prints a KPI table. ``compare`` runs H∞ and PD with feed-forward error 0 and 0.3 and writes
@@ -25,7 +27,7 @@ from collections.abc import Sequence
 
 PROG = "tcu-bench"
 #: the command modules (in :mod:`tcu_bench.subparsers`), in ``--help`` order
-COMMANDS = ("simulate", "compare", "attack")
+COMMANDS = ("simulate", "compare", "attack", "campaign")
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2  # as in hevcan.cliutil
 
 __all__ = ["COMMANDS", "EXIT_FAILED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]  # + the lazy names below

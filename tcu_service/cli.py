@@ -1,4 +1,5 @@
-"""``tcu-service`` command line: ``run`` (the asyncio TCU on a CAN bus) and ``design`` (report).
+"""``tcu-service`` command line: ``run`` (the asyncio TCU on a CAN bus) and ``design`` (offline
+design report / ``--all``: regenerate the design files).
 
 One module per command in :mod:`tcu_service.subparsers`; exit codes as in every program of the
 project (:mod:`hevcan.cliutil`, shown in ``--help``). Importing this module is light (standard

@@ -37,10 +37,11 @@ from typing import Callable, TextIO
 import can
 
 from hevcan.busfactory import BusOpenError, open_bus, resolve_bus_config
-from hevcan.cliutil import EXIT_BUS, EXIT_FAILED, EXIT_OK
+from hevcan.cliutil import EXIT_BUS, EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from hevcan.supervision import FrameVerdict
 from tcu_service import carstate
 from tcu_service.config import ServiceConfig
+from tcu_service.control.designfile import DesignFileError
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
 
@@ -219,6 +220,14 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     loop = asyncio.get_running_loop()
     out = out if out is not None else sys.stderr
     stats = stats if stats is not None else ServiceStats()
+    if node is None:
+        try:
+            node = TcuNode(controller=controller, ff_error=ff_error)
+        except DesignFileError as exc:  # the design files are missing or stale: cannot start
+            print(f"tcu-service: error: {exc}", file=out)
+            if bus is not None:
+                bus.shutdown()
+            return EXIT_USAGE
     if bus is None:
         try:
             cfg = resolve_bus_config(interface, channel)
@@ -229,7 +238,6 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         where = f"{cfg['interface']} channel {cfg['channel']}"
     else:
         where = str(bus.channel_info)
-    node = node or TcuNode(controller=controller, ff_error=ff_error)
     stop = stop_event or asyncio.Event()
     failure: list[str] = []
     writer = None

@@ -1,4 +1,4 @@
-"""Attack / bus-error fault kinds (plant_emulator.attacks) and the ``tcu-bench attack`` cases.
+"""Attack / bus-error fault kinds (plant_emulator.faults) and the ``tcu-bench attack`` cases.
 
 Two parts:
 
@@ -16,7 +16,7 @@ import math
 import can
 import pytest
 
-from plant_emulator.attacks import ATTACK_CHANNEL, MAX_FRAME_RATE_HZ, is_attack_frame
+from plant_emulator.faults import ATTACK_CHANNEL, MAX_FRAME_RATE_HZ, is_attack_frame
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import FAULT_KINDS, Fault, FaultError, FaultSchedule
 from plant_emulator.scenario import load_scenario
@@ -216,7 +216,8 @@ def test_error_frames_and_loss(codec, coast, baseline) -> None:
     assert len(err) == 100
     assert not [1 for k, n, m in got if not m.is_error_frame and inwin(k, 0.3, 0.1)]
     sup = RxSupervisor(codec, ["EMS_Engine"])
-    assert sup.on_message(err[0], 0.3) is FrameVerdict.UNKNOWN_ID
+    # an error frame is no message of the DBC: ignored and counted as a wrong frame format
+    assert sup.on_message(err[0], 0.3) is FrameVerdict.WRONG_FORMAT
 
 
 def test_bus_off_drops_everything_marks_errors_and_raises(codec, coast) -> None:

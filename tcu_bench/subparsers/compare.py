@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
             write_run_outputs(result, tmp / f"{ctrl}_ff{ff:g}", log_format=None, plot=False)
             k = result.kpis
             kpi_sets.append(k)
-            figs[(ctrl, ff)] = (result.trace(), k)
+            figs[(ctrl, ff)] = (result.trace, k)
             loop_s += result.wall_time_s
             sim_s += result.sim_time_s
             print(f" done in {result.wall_time_s:.2f} s: completed={k['shift_completed']} "

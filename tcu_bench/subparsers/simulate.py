@@ -26,6 +26,9 @@ def add_subparser(subparsers) -> argparse.ArgumentParser:
                    help="CAN log format (default blf; mf4 needs asammdf)")
     p.add_argument("--realtime", action="store_true",
                    help="run the asyncio services on a virtual bus in real time instead of lockstep")
+    p.add_argument("--transport", choices=("inprocess", "virtual"), default="inprocess",
+                   help="lockstep frame transport: in-process exchange (default) or python-can virtual "
+                        "bus objects; both give byte-identical logs")
     p.set_defaults(func=run)
     return p
 
@@ -41,7 +44,7 @@ def write_run_outputs(result, out: Path, log_format: str | None = "blf", plot: b
         H.write_can_log(result.frames, out / f"can.{log_format}")
     if plot:
         title = f"{result.kpis['scenario']} — {result.config.controller.upper()}, ff_error {result.config.ff_error:g}"
-        plots.plot_shift(result.trace(), result.kpis, out / "shift.png", title)
+        plots.plot_shift(result.trace, result.kpis, out / "shift.png", title)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"overrides (plant and scenario only; the TCU keeps its nominal calibration): {' '.join(overrides)}")
     print(f"output folder: {out}")
     cfg = H.RunConfig(scenario=args.scenario, controller=args.controller, ff_error=args.ff_error,
-                      overrides=tuple(args.overrides), seed=args.seed, realtime=args.realtime)
+                      overrides=tuple(args.overrides), seed=args.seed, realtime=args.realtime,
+                      transport=args.transport)
     with common.atomic_out(out) as tmp:
         result = H.run(cfg, scenario=scenario)
         write_run_outputs(result, tmp, args.log_format)

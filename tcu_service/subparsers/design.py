@@ -1,6 +1,11 @@
-"""``tcu-service design``: the inertia-phase H∞ loop-shaping design report (docs/DESIGN.md §6.4).
+"""``tcu-service design``: the inertia-phase H∞ loop-shaping design report (docs/DESIGN.md §6.4),
+or with ``--all`` the design files the runtime TCU loads at start-up.
 
-The output paths are checked before the design work (several seconds), not after.
+``tcu-service design [--shift N-M] [--json FILE] [--plot FILE]`` prints the design summary of one
+upshift (:mod:`tcu_design.report`); ``tcu-service design --all [--out-dir DIR]`` designs every
+upshift and writes the files (default: the ``tcu_service/designs/`` package folder). The output
+paths are checked before the design work (several seconds), not after. The offline design package
+is imported only inside this command: the running TCU never imports it.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ def parse_shift(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The ``design`` options (also used by ``python -m tcu_service.design_report``)."""
+    """The ``design`` report options (also used by ``python -m tcu_design.report``)."""
     parser.add_argument("--shift", type=parse_shift, default=(1, 2), metavar="N-M",
                         help=f"upshift to design ({'|'.join(SHIFT_CHOICES)}; default 1-2)")
     parser.add_argument("--json", dest="json_file", metavar="FILE", help="write design.json here")
@@ -33,11 +38,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_subparser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "design", help="H∞ loop-shaping design report",
+        "design", help="H∞ loop-shaping design report; --all regenerates the design files",
         description="Inertia-phase H∞ loop-shaping design report: γ, ε, robustness corners, crossovers; "
                     "--json writes design.json (docs/DESIGN.md §6.4), --plot the singular values and steps.",
         epilog=EXIT_CODES_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(p)
+    p.add_argument("--all", dest="all_pairs", action="store_true",
+                   help="design every upshift and write the design files the TCU loads (default: into the package)")
+    p.add_argument("--out-dir", metavar="DIR", help="with --all: write the design files here instead")
     p.set_defaults(func=run)
     return p
 
@@ -64,7 +72,21 @@ def config_from_args(args: argparse.Namespace) -> DesignConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = config_from_args(args)
-    from tcu_service import design_report
+    if args.all_pairs:
+        if args.json_file or args.plot_file or args.shift != (1, 2):
+            raise UsageError("--all writes the design files of every upshift; it takes no --shift/--json/--plot")
+        from tcu_design.designfiles import write_design_files
 
-    return design_report.run(config)
+        try:
+            paths = write_design_files(args.out_dir, ts_s=float(args.ts))
+        except OSError as exc:
+            raise UsageError(f"cannot write the design files: {exc.strerror or exc}; choose another --out-dir") from None
+        for path in paths:
+            print(f"wrote {path}")
+        return 0
+    if args.out_dir is not None:
+        raise UsageError("--out-dir only goes with --all")
+    config = config_from_args(args)
+    from tcu_design.report import report
+
+    return report((config.from_gear, config.to_gear), config.json_file, config.plot_file, config.ts_s)

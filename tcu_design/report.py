@@ -1,8 +1,9 @@
-"""``tcu-service design``: the inertia-phase loop-shaping design report (docs/DESIGN.md §6.4).
+"""The inertia-phase loop-shaping design report of ``tcu-service design`` (docs/DESIGN.md §6.4).
 
 Usage::
 
     tcu-service design [--shift 1-2|2-3|3-4|4-5|5-6] [--json FILE] [--plot FILE]
+    python -m tcu_design.report [same options]
 
 Prints a short summary (γ_min, γ, ε, worst-corner spectral radius, crossover per loop); ``--json``
 writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``plant``/``W1``/``Ks``/
@@ -10,8 +11,9 @@ writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``pla
 crossovers); ``--plot`` writes singular values of ``G``, ``G_s`` and the loop gain ``G K`` and the
 closed-loop step responses of both channels (matplotlib, Agg). Exit codes: :mod:`hevcan.cliutil`.
 
-The ``design`` command of ``tcu-service`` (:mod:`tcu_service.subparsers.design`) checks the output
-paths and calls :func:`run`; :func:`main` is a standalone entry point.
+:func:`report` takes plain arguments; the ``design`` command of ``tcu-service``
+(:mod:`tcu_service.subparsers.design`) checks the output paths first and calls it; :func:`main` is
+a standalone entry point.
 """
 
 from __future__ import annotations
@@ -25,11 +27,10 @@ import numpy as np
 
 from hevcan.cliutil import UsageError, run_main
 from tcu_service.calibration import NOMINAL, Calibration
-from tcu_service.config import SHIFT_CHOICES, DesignConfig
-from tcu_service.control.design import InertiaDesign, crossover_frequencies, design_inertia_controller
-from tcu_service.subparsers.design import add_arguments, config_from_args, parse_shift
+from tcu_design.design import InertiaDesign, crossover_frequencies, design_inertia_controller
+from tcu_service.subparsers.design import add_arguments, config_from_args
 
-__all__ = ["SHIFT_CHOICES", "add_arguments", "run", "main", "design_to_json", "parse_shift"]
+__all__ = ["design_to_json", "main", "report"]
 
 
 def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
@@ -37,7 +38,7 @@ def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
 
 
 def design_to_json(design: InertiaDesign) -> dict[str, Any]:
-    """The docs/DESIGN.md §6.4 ``design.json`` object for a design."""
+    """The DESIGN §6.4 ``design.json`` object for a design."""
     cross = crossover_frequencies(design)
     worst = design.worst_corner
     return {
@@ -78,7 +79,7 @@ def _plot(design: InertiaDesign, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tcu_service.control.model import control_model
+    from tcu_design.model import control_model
 
     ts = design.ts_s
     w = np.logspace(-1, np.log10(np.pi / ts * 0.999), 600)
@@ -131,11 +132,18 @@ def _plot(design: InertiaDesign, path: str) -> None:
     plt.close(fig)
 
 
-def run(config: DesignConfig, cal: Calibration = NOMINAL) -> int:
-    """Run the design report for ``config`` (output paths already checked); returns the exit code."""
-    from_gear, to_gear = config.from_gear, config.to_gear
+def report(shift: tuple[int, int] = (1, 2), json_file: str | None = None, plot_file: str | None = None,
+           ts_s: float = 0.01, cal: Calibration = NOMINAL) -> int:
+    """Print the design summary of one upshift, optionally write ``design.json`` and the plot.
+
+    Returns
+    -------
+    int
+        Exit code: 0, or 2 for a shift or sample time the design rejects.
+    """
+    from_gear, to_gear = shift
     try:
-        design = design_inertia_controller(cal, from_gear, to_gear, config.ts_s)
+        design = design_inertia_controller(cal, from_gear, to_gear, float(ts_s))
     except ValueError as exc:
         raise UsageError(f"design {from_gear}-{to_gear} failed: {exc}") from None
     data = design_to_json(design)
@@ -150,27 +158,32 @@ def run(config: DesignConfig, cal: Calibration = NOMINAL) -> int:
     print(f"  crossover: slip/motor loop {cr['slip']:.1f} rad/s, torque/clutch loop {cr['torque']:.1f} rad/s")
     print(f"  controller: {design.K.nstates} states, feedback '{design.feedback}' (u = K (r - y))")
     try:
-        if config.json_file:
-            with open(config.json_file, "w", encoding="utf-8") as fh:
+        if json_file:
+            with open(json_file, "w", encoding="utf-8") as fh:
                 json.dump(data, fh, indent=1)
-            print(f"  wrote {config.json_file}")
-        if config.plot_file:
-            _plot(design, config.plot_file)
-            print(f"  wrote {config.plot_file}")
+            print(f"  wrote {json_file}")
+        if plot_file:
+            _plot(design, plot_file)
+            print(f"  wrote {plot_file}")
     except OSError as exc:
         raise UsageError(f"cannot write the design report: {exc.strerror or exc}; choose another path") from None
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Standalone entry point: ``python -m tcu_service.design_report [options]``."""
+    """Standalone entry point: ``python -m tcu_design.report [options]``."""
     parser = argparse.ArgumentParser(prog="tcu-service design", description=__doc__.split("\n\n")[0])
     add_arguments(parser)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help
         return int(exc.code or 0)
-    return run_main("tcu-service design", lambda _argv: run(config_from_args(args)), argv)
+
+    def _run(_argv: object) -> int:
+        cfg = config_from_args(args)
+        return report((cfg.from_gear, cfg.to_gear), cfg.json_file, cfg.plot_file, cfg.ts_s)
+
+    return run_main("tcu-service design", _run, argv)
 
 
 if __name__ == "__main__":
