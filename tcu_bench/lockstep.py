@@ -52,7 +52,7 @@ from .records import FrameRecorder, LoggedFrame, Trace
 
 PLANT_DT_S = 0.001
 
-#: DESIGN §6.3 columns, in contract order.
+#: docs/DESIGN.md §6.3 columns, in contract order.
 CONTRACT_COLUMNS: tuple[str, ...] = (
     "time_s",
     "shift_phase",
@@ -147,7 +147,7 @@ class Observer:
 
 
 class TraceRecorder(Observer):
-    """The DESIGN §6.3 trace, one row per millisecond: plant truth after the step, the commands
+    """The docs/DESIGN.md §6.3 trace, one row per millisecond: plant truth after the step, the commands
     the plant received, and the TCU's values held between its cycles.
 
     Per step it keeps references to plain values (the plant's truth tuple, the cached received

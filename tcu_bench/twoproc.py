@@ -9,7 +9,7 @@ emulator's one-line KPI summary, the KPIs recomputed from the emulator's trace
 from the logger's file.
 
 ``udp_multicast`` runs must happen inside a private network namespace so no datagram can reach
-a real link (DESIGN §5): the runner refuses to start them in the host's namespace; either run it
+a real link (docs/DESIGN.md §5): the runner refuses to start them in the host's namespace; either run it
 through :func:`tcu_bench.netns.netns_command` or pass ``--netns`` to have it re-execute itself
 inside a fresh namespace. Only interface-local IPv6 groups (``ff11::…``) are accepted.
 

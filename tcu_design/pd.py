@@ -1,4 +1,4 @@
-"""Tuning rule of the decentralised PD baseline (:mod:`tcu_service.control.pd`, seed §3.2).
+"""Tuning rule of the decentralised PD baseline (:mod:`tcu_service.control.pd`, the paper's §3.2).
 
 Tuning (documented; :func:`default_pd_gains`):
 
@@ -12,7 +12,7 @@ The values came from a grid search (``Kp_s`` 2…8, ``Kd_s`` 0…0.05, ``g`` 0.1
 on the nominal reference 1→2 shift (linear model, 1-sample delay, ff_error 0) minimising the RMS slip
 and torque errors normalised by 134 rad/s and 1000 N·m: all of ``g`` 0.5…1.0 match the H∞ nominal
 tracking (slip RMS ≈ 0.17 rad/s, torque RMS ≈ 1.3 N·m vs H∞ 0.18 / 2.9); ``g = 0.8`` was taken as
-the most robust of those to feed-forward error. No integrator, by construction (as in the seed),
+the most robust of those to feed-forward error. No integrator, by construction (as in the paper),
 so a feed-forward error shows up one to one divided by ``1 + g`` in the torque tracking.
 """
 

@@ -38,7 +38,7 @@ def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
 
 
 def design_to_json(design: InertiaDesign) -> dict[str, Any]:
-    """The DESIGN §6.4 ``design.json`` object for a design."""
+    """The docs/DESIGN.md §6.4 ``design.json`` object for a design."""
     cross = crossover_frequencies(design)
     worst = design.worst_corner
     return {

@@ -1,4 +1,4 @@
-"""Lumped driveline parameters of one upshift n → n+1 (DESIGN §2.2), as the TCU believes them.
+"""Lumped driveline parameters of one upshift n → n+1 (docs/DESIGN.md §2.2), as the TCU believes them.
 
 Numbers only (no model, no synthesis): the runtime's feed-forward and PD gains use these, the
 offline design (:mod:`tcu_design.model`) builds the control-oriented model from them, and the

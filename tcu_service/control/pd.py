@@ -1,4 +1,4 @@
-"""Decentralised PD baseline (seed §3.2): one PD per loop on the same feed-forward as the H∞ design.
+"""Decentralised PD baseline (the paper's §3.2): one PD per loop on the same feed-forward as the H∞ design.
 
 * motor / input-torque loop on slip: ``T_in,fb = Kp_s e_s + Kd_s ė_s``,
 * clutch loop on output torque: ``T_c,fb = Kp_T e_T + Kd_T ė_T``,
