@@ -144,5 +144,5 @@ def print_times(loop_s: float | None, sim_s: float | None = None) -> None:
         parts.append(f"simulated {sim_s:.3f} s in {loop_s:.3f} s of loop wall time ({sim_s / loop_s:.1f}x real time)"
                      if loop_s > 0 else f"simulated {sim_s:.3f} s")
     if whole is not None:
-        parts.append(f"whole command {whole:.2f} s (start-up, imports, design and files included)")
+        parts.append(f"whole command {whole:.2f} s (Python start-up, imports and output files included)")
     print("; ".join(parts))
