@@ -29,7 +29,7 @@ TCU_VALUES = {
     "TCU_GearCmd": {"Shaft1GearTarget": 1, "Shaft2GearTarget": 2},
     "TCU_Status": {"CurrentGear": 1, "TargetGear": 1, "ShiftPhase": 0, "ControllerMode": 0, "FaultRxTimeout": 0,
                    "FaultE2E": 0, "FaultPlausibility": 0, "FaultOverrun": 0, "FaultBus": 0, "FaultActuator": 0,
-                   "ShiftRefused": 0, "FaultTiming": 0, "CycleOverruns": 0, "E2EErrorCount": 0},
+                   "ShiftRefused": 0, "FaultTiming": 0, "CycleOverruns": 0, "E2EErrorCount": 0, "DtcEventCount": 0},
     "TCU_ControlDebug": {"SlipSpeedEstimate": 0.0, "SlipSpeedReference": 0.0,
                          "OutputTorqueEstimate": 0.0, "OutputTorqueReference": 0.0},
 }

@@ -9,6 +9,10 @@ E2E Profile 22 on classic CAN is the Profile 2 algorithm (DESIGN §4.1): CRC8H2F
 init/xor 0xFF) over bytes 1..7 followed by ``DataIDList[counter]``. The CRC itself comes from
 the ``autosar-e2e`` package (C implementation); the counter handling and the receive state
 machine are ours (``hevcan.supervision``).
+
+Diagnostic messages (DBC message attribute ``DiagRequest`` or ``DiagResponse`` = ``Yes``: the UDS
+request/response IDs) are raw ISO-TP frames: no signals, no E2E, no cycle time. They are kept out
+of the signal matrix (``specs``, ``names_sent_by``, ``spec``) and listed in ``diagnostic_specs``.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ COUNTER_MODULO = 16
 E2E_ATTRIBUTE = "E2E_DataIDList"
 CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
 START_DELAY_ATTRIBUTE = "GenMsgStartDelayTime"
+DIAG_REQUEST_ATTRIBUTE = "DiagRequest"
+DIAG_RESPONSE_ATTRIBUTE = "DiagResponse"
 E2E_SIGNALS = frozenset({CHECKSUM_SIGNAL, COUNTER_SIGNAL})
 
 
@@ -117,6 +123,20 @@ class _IntelLayout:
                 raw -= mask + 1
             out[name] = to_phys(raw, False)
         return out
+
+
+@dataclass(frozen=True)
+class DiagnosticSpec:
+    """A raw diagnostic (ISO-TP) message of the DBC: a UDS request or response ID."""
+
+    name: str
+    frame_id: int
+    senders: tuple[str, ...]
+    request: bool  # DiagRequest = Yes (else DiagResponse = Yes)
+
+
+def _is_yes(value: object) -> bool:
+    return value in (1, "Yes", "yes")
 
 
 def _attribute(message: Message, name: str) -> object | None:
@@ -206,10 +226,18 @@ class CanCodec:
         self._by_id: dict[int, tuple[Message, MessageSpec]] = {}
         self._layouts: dict[str, _IntelLayout] = {}
         self._layouts_by_id: dict[int, _IntelLayout] = {}
+        self._diag: dict[str, DiagnosticSpec] = {}
         seen_lists: dict[bytes, str] = {}
         for message in self.db.messages:
             if message.is_extended_frame:
                 raise DbcError(f"message {message.name}: extended IDs are not used in this matrix")
+            request = _is_yes(_attribute(message, DIAG_REQUEST_ATTRIBUTE))
+            if request or _is_yes(_attribute(message, DIAG_RESPONSE_ATTRIBUTE)):
+                if message.signals:
+                    raise DbcError(f"diagnostic message {message.name}: raw ISO-TP frames carry no signals")
+                self._diag[message.name] = DiagnosticSpec(message.name, message.frame_id,
+                                                          tuple(message.senders), request)
+                continue
             spec = _message_spec(message)
             if spec.data_id_list is not None:
                 other = seen_lists.setdefault(spec.data_id_list, spec.name)
@@ -235,6 +263,17 @@ class CanCodec:
     @property
     def specs(self) -> tuple[MessageSpec, ...]:
         return tuple(spec for _, spec in self._by_name.values())
+
+    @property
+    def diagnostic_specs(self) -> tuple[DiagnosticSpec, ...]:
+        """The raw diagnostic messages (UDS request/response IDs), not part of ``specs``."""
+        return tuple(self._diag.values())
+
+    def diagnostic(self, name: str) -> DiagnosticSpec:
+        try:
+            return self._diag[name]
+        except KeyError:
+            raise KeyError(f"diagnostic message {name!r} is not in the DBC; known: {sorted(self._diag)}") from None
 
     def ids_sent_by(self, node: str) -> frozenset[int]:
         return frozenset(s.frame_id for s in self.specs if node in s.senders)

@@ -20,10 +20,17 @@ TCU_GEAR_CMD = "TCU_GearCmd"
 TCU_STATUS = "TCU_Status"
 TCU_CONTROL_DEBUG = "TCU_ControlDebug"
 PLANT_TRUTH = "PLANT_Truth"
+DIAG_FUNCTIONAL_REQUEST = "DIAG_FunctionalRequest"
+TCU_DIAG_REQUEST = "TCU_DiagRequest"
+TCU_DIAG_RESPONSE = "TCU_DiagResponse"
 
 #: Messages the TCU receives (the plant's virtual ECUs send them).
 PLANT_TO_TCU: tuple[str, ...] = (HCU_REQUEST, EMS_ENGINE, MCU_MOTOR, ESC_WHEEL_SPEEDS, CAS_CLUTCH, TSS_SHAFTS)
 #: Messages the TCU sends every cycle.
 TCU_TO_PLANT: tuple[str, ...] = (TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_GEAR_CMD, TCU_STATUS, TCU_CONTROL_DEBUG)
-#: Every message of the matrix.
-ALL: tuple[str, ...] = PLANT_TO_TCU + TCU_TO_PLANT + (PLANT_TRUTH,)
+#: Raw diagnostic (ISO-TP / UDS) messages: functional request, physical request, TCU response.
+DIAGNOSTIC: tuple[str, ...] = (DIAG_FUNCTIONAL_REQUEST, TCU_DIAG_REQUEST, TCU_DIAG_RESPONSE)
+#: Every cyclic signal message of the matrix.
+SIGNAL_MESSAGES: tuple[str, ...] = PLANT_TO_TCU + TCU_TO_PLANT + (PLANT_TRUTH,)
+#: Every message of the DBC.
+ALL: tuple[str, ...] = SIGNAL_MESSAGES + DIAGNOSTIC

@@ -78,6 +78,7 @@ def create_status(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> can.
         "FaultTiming": int(f.timing),
         "CycleOverruns": int(min(out.cycle_overruns, r["CycleOverruns"][1])),
         "E2EErrorCount": int(min(out.e2e_error_count, r["E2EErrorCount"][1])),
+        "DtcEventCount": int(min(out.dtc_event_count, r["DtcEventCount"][1])),
     }, t_s)
 
 

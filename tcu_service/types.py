@@ -207,6 +207,7 @@ class TcuOutputs:
     faults: FaultFlags = field(default_factory=FaultFlags)
     cycle_overruns: int = 0
     e2e_error_count: int = 0
+    dtc_event_count: int = 0  # DTC events since start (the fault memory, tcu_service.diag)
     # TCU_ControlDebug
     slip_estimate_rad_s: float = 0.0
     slip_reference_rad_s: float = 0.0

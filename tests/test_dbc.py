@@ -1,4 +1,9 @@
-"""DBC contract (DESIGN §4): messages, senders, receivers, cycle times, E2E layout, comments."""
+"""DBC contract (DESIGN §4): messages, senders, receivers, cycle times, E2E layout, comments.
+
+Rule: every cyclic signal message is sent every 10 ms and carries the E2E header, except
+``PLANT_Truth`` (logging only); the diagnostic messages (``DiagRequest``/``DiagResponse`` = Yes) are
+raw ISO-TP frames: event-driven, no signals, no E2E.
+"""
 
 from __future__ import annotations
 
@@ -27,11 +32,23 @@ MATRIX = {
     0x120: ("TCU_GearCmd", "TCU", {"TSS"}, {"Shaft1GearTarget", "Shaft2GearTarget"}),
     0x130: ("TCU_Status", "TCU", {"HCU", "EMS", "MCU", "ESC", "CAS", "TSS"}, {
         "CurrentGear", "TargetGear", "ShiftPhase", "ControllerMode", "FaultRxTimeout", "FaultE2E",
-        "FaultPlausibility", "FaultOverrun", "FaultBus", "FaultActuator", "CycleOverruns", "E2EErrorCount"}),
+        "FaultPlausibility", "FaultOverrun", "FaultBus", "FaultActuator", "CycleOverruns", "E2EErrorCount",
+        "DtcEventCount"}),
     0x140: ("TCU_ControlDebug", "TCU", {"LOGGER"}, {
         "SlipSpeedEstimate", "SlipSpeedReference", "OutputTorqueEstimate", "OutputTorqueReference"}),
     0x7F0: ("PLANT_Truth", "PLANT", {"LOGGER"}, {"OutputShaftTorque", "Clutch2Slip", "VehicleAccel", "ClutchEnergy"}),
 }
+# DESIGN §7 diagnostics: id → (name, sender, DiagRequest/DiagResponse attribute set)
+DIAGNOSTIC = {
+    0x7DF: ("DIAG_FunctionalRequest", "TESTER", "DiagRequest"),
+    0x7E1: ("TCU_DiagRequest", "TESTER", "DiagRequest"),
+    0x7E9: ("TCU_DiagResponse", "TCU", "DiagResponse"),
+}
+
+
+def _is_diagnostic(m) -> bool:
+    attrs = m.dbc.attributes
+    return any(k in attrs and attrs[k].value in (1, "Yes") for k in ("DiagRequest", "DiagResponse"))
 UNITS = {
     "DriverTorqueDemand": ("Nm", 0.25), "InertiaPhaseTimeTarget": ("ms", 5), "EngineSpeed": ("rpm", 0.25),
     "EngineTorqueActual": ("Nm", 0.25), "MotorSpeed": ("rpm", 0.5), "MotorTorqueActual": ("Nm", 0.25),
@@ -52,8 +69,11 @@ def test_packaged_dbc_is_the_checkout_dbc() -> None:
 
 
 def test_matrix_matches_design(db) -> None:
-    assert {m.frame_id for m in db.messages} == set(MATRIX)
+    assert {m.frame_id for m in db.messages} == set(MATRIX) | set(DIAGNOSTIC)
     for m in db.messages:
+        if m.frame_id in DIAGNOSTIC:
+            continue
+        assert not _is_diagnostic(m)
         name, sender, receivers, signals = MATRIX[m.frame_id]
         assert m.name == name
         assert m.senders == [sender]
@@ -70,6 +90,21 @@ def test_matrix_matches_design(db) -> None:
             assert s.minimum is not None and s.maximum is not None
 
 
+def test_diagnostic_messages_are_raw_event_frames(db) -> None:
+    for frame_id, (name, sender, attribute) in DIAGNOSTIC.items():
+        m = db.get_message_by_frame_id(frame_id)
+        assert m.name == name and m.senders == [sender]
+        assert m.length == 8 and not m.is_extended_frame
+        assert m.signals == []  # raw ISO-TP: no signals, hence no E2E header
+        assert m.dbc.attributes[attribute].value == 1  # "Yes"
+        assert m.dbc.attributes["GenMsgSendType"].value == 1  # "Event"
+        assert not m.cycle_time
+        assert m.comment
+    codec = CanCodec()
+    assert {s.frame_id for s in codec.diagnostic_specs} == set(DIAGNOSTIC)
+    assert not {s.frame_id for s in codec.specs} & set(DIAGNOSTIC)
+
+
 def test_units_and_resolutions(db) -> None:
     for m in db.messages:
         for s in m.signals:
@@ -84,7 +119,7 @@ def test_e2e_layout_and_distinct_data_id_lists(db) -> None:
     lists = set()
     for m in db.messages:
         names = {s.name for s in m.signals}
-        if m.name == "PLANT_Truth":
+        if m.name == "PLANT_Truth" or m.frame_id in DIAGNOSTIC:
             assert not names & {"CHECKSUM", "COUNTER"}
             continue
         chk, ctr = m.get_signal_by_name("CHECKSUM"), m.get_signal_by_name("COUNTER")
@@ -111,7 +146,7 @@ def test_canmatrix_loads_without_warnings(caplog) -> None:
         warnings.simplefilter("error")
         with caplog.at_level("WARNING"):
             dbs = canmatrix_formats.loadp(str(dbc_path()))
-    assert len(dbs[""].frames) == len(MATRIX)
+    assert len(dbs[""].frames) == len(MATRIX) + len(DIAGNOSTIC)
     assert not [r for r in caplog.records if r.levelname in ("WARNING", "ERROR")]
 
 
@@ -154,6 +189,7 @@ def test_message_name_constants_match_the_dbc() -> None:
 
     db = load_database(dbc_path())
     assert set(messages.ALL) == {m.name for m in db.messages}
+    assert set(messages.DIAGNOSTIC) == {m.name for m in db.messages if _is_diagnostic(m)}
     codec = CanCodec()
     assert set(messages.PLANT_TO_TCU) | {messages.PLANT_TRUTH} == set(codec.names_sent_by("HCU")) | set(
         codec.names_sent_by("EMS")) | set(codec.names_sent_by("MCU")) | set(codec.names_sent_by("ESC")) | set(

@@ -51,7 +51,7 @@ async def _fake_tcu(bus: can.BusABC, codec: CanCodec, stop: asyncio.Event) -> in
         "TCU_Status": {"CurrentGear": 0, "TargetGear": 0, "ShiftPhase": 3, "ControllerMode": 0,
                        "FaultRxTimeout": 0, "FaultE2E": 0, "FaultPlausibility": 0, "FaultOverrun": 0,
                        "FaultBus": 0, "FaultActuator": 0, "ShiftRefused": 0, "FaultTiming": 0,
-                       "CycleOverruns": 0, "E2EErrorCount": 0},
+                       "CycleOverruns": 0, "E2EErrorCount": 0, "DtcEventCount": 0},
         "TCU_ControlDebug": {"SlipSpeedEstimate": 10.0, "SlipSpeedReference": 12.0,
                              "OutputTorqueEstimate": 900.0, "OutputTorqueReference": 950.0},
     }

@@ -167,12 +167,16 @@ def test_status_frame_carries_phase_faults_and_saturated_counters(codec):
 
     tx = E2ETransmitter(codec)
     out = TcuOutputs(phase=ShiftPhase.SAFE_STATE, current_gear=2, target_gear=2,
-                     faults=FaultFlags(bus=True, rx_timeout=True), cycle_overruns=70000, e2e_error_count=3)
+                     faults=FaultFlags(bus=True, rx_timeout=True), cycle_overruns=70000, e2e_error_count=3,
+                     dtc_event_count=300)
     frames = tcucan.create_frames(tx, out)
     assert [codec.spec_by_id(f.arbitration_id).name for f in frames] == list(tcucan.TX_MESSAGES)
     st = decode_frames(codec, frames)["TCU_Status"]
     assert st["ShiftPhase"] == ShiftPhase.SAFE_STATE and st["FaultBus"] == 1 and st["FaultRxTimeout"] == 1
-    assert st["CycleOverruns"] == 65535 and st["E2EErrorCount"] == 3
+    status = codec.spec("TCU_Status")
+    top = {s.name: s.maximum for s in status.signals}
+    assert st["CycleOverruns"] == top["CycleOverruns"] and st["E2EErrorCount"] == 3  # saturating
+    assert st["DtcEventCount"] == top["DtcEventCount"]
     assert all(codec.check_crc(codec.spec_by_id(f.arbitration_id), f.data) for f in frames)
 
 
