@@ -6,6 +6,9 @@ Pure and clock-free: every entry point takes the time ``t_s`` as an argument. Us
 Per frame (``on_frame``):
 
 * unknown IDs, extended/remote/error frames are ignored and counted;
+* the node's diagnostic request IDs (``diagnostic_ids``: raw ISO-TP, no E2E) are known:
+  ``DIAGNOSTIC``, handed to the node's diagnostic server, never checked here; the diagnostic
+  response ID is one of the node's own TX IDs like any other (another sender = intrusion);
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
   frame we sent recently (``udp_multicast`` loops our own datagrams back, DESIGN §5);
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
@@ -49,6 +52,7 @@ class FrameVerdict(Enum):
     UNKNOWN_ID = "UNKNOWN_ID"  # not in our RX list (or extended/remote/error frame)
     INTRUSION = "INTRUSION"  # one of our own TX IDs, sent by someone else
     ECHO = "ECHO"  # our own frame looped back by the bus (udp_multicast)
+    DIAGNOSTIC = "DIAGNOSTIC"  # a diagnostic request ID (raw ISO-TP frame for the UDS server)
 
 
 class E2EProfileStatus(Enum):
@@ -194,6 +198,7 @@ class RxCounters:
     unknown_frames: int
     intrusions: int
     echoes: int
+    diagnostic_frames: int  # frames on the diagnostic request IDs
     timeouts: int  # transitions into INVALID caused by missing frames
     invalid_events: int  # all transitions into INVALID
 
@@ -208,6 +213,9 @@ class RxSupervisor:
     own_tx_ids : frame IDs this node sends; seeing them from the bus is an intrusion.
     config : E2E_SM configuration.
     echo_memory : how many recently sent frames per own ID are remembered as echoes.
+    diagnostic_ids : diagnostic request IDs this node answers (verdict ``DIAGNOSTIC``).
+    echo_memory_by_id : per-ID override of ``echo_memory`` (an ISO-TP response sends up to a
+        block of consecutive frames back to back, all of which may loop back).
     """
 
     def __init__(
@@ -217,6 +225,8 @@ class RxSupervisor:
         own_tx_ids: Iterable[int] = (),
         config: E2ESmConfig | None = None,
         echo_memory: int = 4,
+        diagnostic_ids: Iterable[int] = (),
+        echo_memory_by_id: Mapping[int, int] | None = None,
     ) -> None:
         self.codec = codec
         self.config = config or E2ESmConfig()
@@ -227,7 +237,10 @@ class RxSupervisor:
         self._by_name = {s.spec.name: s for s in self._rx.values()}
         self.own_tx_ids = frozenset(own_tx_ids)
         self.nonewdata_after_cycles = 1.25
-        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
+        sizes = echo_memory_by_id or {}
+        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=sizes.get(i, echo_memory)) for i in self.own_tx_ids}
+        self.diagnostic_ids = frozenset(diagnostic_ids)
+        self._diagnostic = 0
         self._e2e_errors = 0
         self._sequence_errors = 0
         self._unknown = 0
@@ -272,6 +285,9 @@ class RxSupervisor:
             return FrameVerdict.INTRUSION
         rx = self._rx.get(frame_id)
         if rx is None:
+            if frame_id in self.diagnostic_ids:
+                self._diagnostic += 1
+                return FrameVerdict.DIAGNOSTIC
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         verdict, values, good = self._check(rx, bytes(data), dlc)
@@ -409,6 +425,7 @@ class RxSupervisor:
             unknown_frames=self._unknown,
             intrusions=self._intrusions,
             echoes=self._echo_count,
+            diagnostic_frames=self._diagnostic,
             timeouts=self._timeouts,
             invalid_events=self._invalid_events,
         )

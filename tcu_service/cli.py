@@ -37,6 +37,14 @@ def _positive(text: str) -> float:
     return value
 
 
+def _vin(text: str) -> str:
+    from hevcan.diag.ids import valid_vin
+
+    if not valid_vin(text):
+        raise argparse.ArgumentTypeError(f"not a VIN (17 characters 0-9, A-Z without I, O, Q): {text!r}")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tcu-service", description="HEV dry-DCT gear-shift TCU over CAN")
     sub = parser.add_subparsers(dest="command", required=True, metavar="{run,design}")
@@ -60,6 +68,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--timing-log", metavar="FILE",
                      help="write the TCU's own timestamps (deadline, wake-up, step, each send, GC pauses) "
                           "as CSV on exit (timing analysis, tcu_bench.twoproc)")
+    # --- diagnostics (UDS over ISO-TP on the same bus; docs/DIAGNOSTICS.md)
+    diag = run.add_argument_group("diagnostics")
+    diag.add_argument("--dtc-store", metavar="PATH",
+                      help="persistent fault memory (default $XDG_STATE_HOME/hev-dct-tcu/dtc.json, "
+                           "else ~/.local/state/hev-dct-tcu/dtc.json)")
+    diag.add_argument("--vin", type=_vin, default="", help="configured VIN (17 characters; a VIN written "
+                                                            "with 0x2E WriteDataByIdentifier takes precedence)")
+    diag.add_argument("--diag-secret", metavar="TEXT", default=None,
+                      help="SecurityAccess secret (default: the documented development secret)")
+    diag.add_argument("--no-diag", action="store_true", help="no diagnostics (no UDS server, no fault memory)")
 
     design = sub.add_parser("design", help="H∞ loop-shaping design report",
                             description="Inertia-phase H∞ loop-shaping design report (design.json, plot).")
@@ -90,9 +108,22 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     from tcu_service.service import run_service
 
+    node = None
+    if not args.no_diag:  # --- diagnostics
+        from tcu_service.diag.hook import DiagHook
+        from tcu_service.node import TcuNode
+
+        secret = args.diag_secret.encode("utf-8") if args.diag_secret else None
+        try:
+            hook = DiagHook(args.dtc_store, vin=args.vin, **({"secret": secret} if secret else {}))
+        except OSError as exc:
+            print(f"tcu-service: error: cannot use the diagnostic store: {exc}", file=sys.stderr)
+            return 2
+        node = TcuNode(controller=args.controller, ff_error=args.ff_error, diag=hook)
     return asyncio.run(run_service(args.interface, args.channel, controller=args.controller,
                                    ff_error=args.ff_error, log=args.log, duration_s=args.duration,
-                                   ticker_mode=args.ticker, timing_log=args.timing_log, gc_mode=args.gc))
+                                   ticker_mode=args.ticker, timing_log=args.timing_log, gc_mode=args.gc,
+                                   node=node))
 
 
 if __name__ == "__main__":  # pragma: no cover

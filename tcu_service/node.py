@@ -18,6 +18,7 @@ from dataclasses import replace
 
 import can
 
+from hevcan import messages
 from tcu_service import carstate, tcucan
 from tcu_service.calibration import NOMINAL, Calibration
 from hevcan.codec import CanCodec, E2ETransmitter
@@ -42,14 +43,23 @@ class TcuNode:
     cal : Calibration
     controller : {"hinf", "pd"}
     ff_error : float
+    diag : tcu_service.diag.hook.DiagHook, optional
+        Diagnostics (fault memory, UDS): ``diag.on_rx`` sees every received frame,
+        ``diag.on_cycle`` the guarded outputs of every cycle (it may override the clutch targets
+        while the clutch actuator test runs, and sets ``dtc_event_count``).
     """
 
     def __init__(self, codec: CanCodec | None = None, cal: Calibration = NOMINAL, controller: str = "hinf",
-                 ff_error: float = 0.0) -> None:
+                 ff_error: float = 0.0, diag=None) -> None:
         self.codec = codec or CanCodec()
         self.cal = cal
+        self.diag = diag
+        # --- diagnostics: request IDs are known (not unknown, not checked); the response ID is an own TX ID
+        diag_rx = [self.codec.diagnostic(n).frame_id for n in (messages.TCU_DIAG_REQUEST, messages.DIAG_FUNCTIONAL_REQUEST)]
+        diag_tx = self.codec.diagnostic(messages.TCU_DIAG_RESPONSE).frame_id
         self.supervisor = RxSupervisor(self.codec, carstate.RX_MESSAGES,
-                                       own_tx_ids=[self.codec.spec(n).frame_id for n in tcucan.TX_MESSAGES])
+                                       own_tx_ids=[self.codec.spec(n).frame_id for n in tcucan.TX_MESSAGES] + [diag_tx],
+                                       diagnostic_ids=diag_rx, echo_memory_by_id={diag_tx: 64})
         self.controller = TcuController(cal, controller, ff_error)
         self.guard = OutputGuard(cal)
         self.tx = E2ETransmitter(self.codec)
@@ -73,6 +83,8 @@ class TcuNode:
     def on_message(self, msg: can.Message, t_s: float) -> None:
         verdict = self.supervisor.on_message(msg, t_s)
         self.verdicts[verdict] = self.verdicts.get(verdict, 0) + 1
+        if self.diag is not None:
+            self.diag.on_rx(msg, verdict, t_s)
         if verdict is FrameVerdict.INTRUSION:
             self.ladder.report_intrusion(t_s, msg.arbitration_id)
             return
@@ -98,6 +110,8 @@ class TcuNode:
             self.ladder.report_monitor(flags.plausibility, flags.actuator, flags.reason, t_s)
         raw = self.controller.step(inputs, t_s)
         out = self.guard.apply(raw, inputs, t_s)
+        if self.diag is not None:
+            out = self.diag.on_cycle(self, inputs, out, t_s)
         self.last_inputs, self.last_raw_outputs, self.last_outputs, self.last_t_s = inputs, raw, out, t_s
         return self._encode(out, t_s)
 

@@ -16,6 +16,10 @@
   clock of python-can's receive timestamps) — plus every garbage-collector pause, written as CSV
   on exit. It lets a benchmark separate the TCU's own timing (ticker lateness, send path, GC)
   from what a receiver sees.
+* Diagnostics (``node.diag``, :class:`tcu_service.diag.hook.DiagHook`): attached once the
+  Notifier runs; ISO-TP frames are handled and answered in the loop thread between ticks (never
+  inside one), every response frame is noted as an own frame (echo discount) and logged; on exit
+  the hook is closed after the safe-state frames (its store writes are flushed, bounded).
 * SIGINT/SIGTERM (or ``--duration``): the SAFE_STATE frames are sent first, then the Notifier
   is stopped, then the bus shut down; exit 0. A bus failing while running (receive error, or
   sending failing for ``fatal_send_errors`` consecutive cycles) ends with a clear message, exit 1;
@@ -213,6 +217,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             bus = open_bus(interface, channel)
         except BusOpenError as exc:
             print(f"tcu-service: error: {exc}", file=out)
+            if node is not None and getattr(node, "diag", None) is not None:
+                node.diag.close()
             return EXIT_BUS_OPEN
     node = node or TcuNode(controller=controller, ff_error=ff_error)
     stop = stop_event or asyncio.Event()
@@ -264,6 +270,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         except Exception as exc:  # noqa: BLE001 - a software fault: safe outputs, then exit 1
             if not failure:
                 node.ladder.trip(f"internal error: {exc!r}", tick.now_s - t0)
+                if getattr(node, "diag", None) is not None:  # --- diagnostics
+                    node.diag.report_event("internal_error")
             fail(f"internal error in the 10 ms cycle: {exc!r}")
 
     def cycle(tick: Tick) -> None:
@@ -312,6 +320,18 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         loop.set_exception_handler(exception_handler)
         receiver = _Receiver(loop, t0, deliver, lambda exc: fail(f"CAN bus failed while receiving: {exc}"))
         notifier = can.Notifier(bus, [receiver], timeout=0.05, loop=loop)
+        if getattr(node, "diag", None) is not None:  # --- diagnostics: UDS over ISO-TP, answered between ticks
+            diag_id = node.codec.diagnostic("TCU_DiagResponse").frame_id
+
+            def diag_send(f: can.Message) -> None:
+                node.supervisor.note_sent(diag_id, f.data)
+                bus.send(f)
+                stats.frames_sent += 1
+                if writer is not None:
+                    f.timestamp = time.time()
+                    writer.on_message_received(f)
+
+            node.diag.attach(loop, diag_send, lambda: loop.time() - t0)
         if install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 try:
@@ -349,6 +369,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         except (can.CanError, OSError) as exc:
             if not failure:
                 failure.append(f"CAN bus failed: could not send the safe-state frames: {exc}")
+        if getattr(node, "diag", None) is not None:  # --- diagnostics: stop answering, flush the store
+            node.diag.close()
         for sig in handlers:
             loop.remove_signal_handler(sig)
         if notifier is not None:

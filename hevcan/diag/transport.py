@@ -1,0 +1,237 @@
+"""ISO-TP (ISO 15765-2) for the TCU's diagnostics: addressing, parameters and two stacks.
+
+Normal 11-bit addressing (docs/DESIGN.md §7): the tester sends physical requests on 0x7E1 and
+functional requests on 0x7DF; the TCU answers both on 0x7E9. The IDs are read from the DBC
+(``TCU_DiagRequest``, ``DIAG_FunctionalRequest``, ``TCU_DiagResponse``).
+
+* :class:`IsoTpConfig` — IDs, padding byte (``None`` = no padding, DLC = payload length), STmin
+  (ms) and block size the receiver announces in its flow control, time-outs.
+* :class:`AsyncIsoTp` — the server side: ``can-isotp``'s :class:`isotp.TransportLayerLogic`
+  (the state machine, no threads) fed with frames by the owner of the bus (the TCU's Notifier
+  callback) and pumped by ``loop.call_later`` while a transfer needs it (consecutive frames paced
+  by the peer's STmin, flow-control time-outs). Every callback is short and non-blocking: it
+  runs between two 10 ms ticks, never inside one.
+* :func:`client_stack` — the tester side: ``isotp.NotifierBasedCanStack`` (its own threads) on
+  a bus the caller owns, for udsoncan's ``PythonIsoTpConnection``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+from dataclasses import dataclass
+from typing import Callable
+
+import can
+import isotp
+
+from hevcan import messages
+from hevcan.codec import CanCodec
+
+#: The tester waits this long for a response to a request (P2 client).
+P2_SERVER_S = 0.050
+#: After a 0x78 responsePending, the tester waits up to this long (P2* server).
+P2_STAR_SERVER_S = 5.0
+
+
+@dataclass(frozen=True)
+class IsoTpConfig:
+    """ISO-TP addressing and flow-control parameters of one diagnostic link.
+
+    Attributes
+    ----------
+    request_id, functional_id, response_id : CAN IDs (11 bit).
+    padding : fill byte for short frames (``None`` = no padding: DLC = payload length).
+    stmin_ms : minimum separation time this side asks the sender for (flow control), 0..127 ms.
+    block_size : consecutive frames between flow controls this side asks for (0 = no limit).
+    timeout_s : flow-control / consecutive-frame time-out (N_Bs / N_Cr).
+    """
+
+    request_id: int = 0x7E1
+    functional_id: int = 0x7DF
+    response_id: int = 0x7E9
+    padding: int | None = 0xAA
+    stmin_ms: int = 0
+    block_size: int = 8
+    timeout_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("request_id", "functional_id", "response_id"):
+            value = getattr(self, name)
+            if not 0 <= value <= 0x7FF:
+                raise ValueError(f"{name} must be an 11-bit CAN ID, got 0x{value:X}")
+        if self.padding is not None and not 0 <= self.padding <= 0xFF:
+            raise ValueError(f"padding must be a byte or None, got {self.padding}")
+        if not 0 <= self.stmin_ms <= 127:
+            raise ValueError(f"stmin_ms must be 0..127, got {self.stmin_ms}")
+        if not 0 <= self.block_size <= 255:
+            raise ValueError(f"block_size must be 0..255, got {self.block_size}")
+
+    @classmethod
+    def from_dbc(cls, codec: CanCodec | None = None, **kw) -> "IsoTpConfig":
+        """IDs from the DBC's diagnostic messages, the rest from ``kw``."""
+        codec = codec or CanCodec()
+        return cls(request_id=codec.diagnostic(messages.TCU_DIAG_REQUEST).frame_id,
+                   functional_id=codec.diagnostic(messages.DIAG_FUNCTIONAL_REQUEST).frame_id,
+                   response_id=codec.diagnostic(messages.TCU_DIAG_RESPONSE).frame_id, **kw)
+
+    def params(self) -> dict:
+        """``can-isotp`` parameters."""
+        ms = round(self.timeout_s * 1000)
+        return {"stmin": self.stmin_ms, "blocksize": self.block_size, "tx_padding": self.padding,
+                "tx_data_min_length": 8 if self.padding is not None else None,
+                "rx_flowcontrol_timeout": ms, "rx_consecutive_frame_timeout": ms,
+                "max_frame_size": 4095, "blocking_send": False}
+
+    def server_address(self) -> isotp.Address:
+        return isotp.Address(isotp.AddressingMode.Normal_11bits, rxid=self.request_id, txid=self.response_id)
+
+    def server_functional_address(self) -> isotp.Address:
+        return isotp.Address(isotp.AddressingMode.Normal_11bits, rxid=self.functional_id, txid=self.response_id)
+
+    def client_address(self) -> isotp.Address:
+        return isotp.Address(isotp.AddressingMode.Normal_11bits, rxid=self.response_id, txid=self.request_id)
+
+    def describe(self) -> str:
+        return (f"request 0x{self.request_id:03X} (functional 0x{self.functional_id:03X}) → "
+                f"response 0x{self.response_id:03X}")
+
+
+def to_can(msg: isotp.CanMessage) -> can.Message:
+    return can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data), dlc=msg.dlc,
+                       is_extended_id=msg.is_extended_id, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
+
+
+def from_can(msg: can.Message) -> isotp.CanMessage:
+    return isotp.CanMessage(arbitration_id=msg.arbitration_id, data=bytes(msg.data), dlc=msg.dlc,
+                            extended_id=msg.is_extended_id, is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch)
+
+
+class _Link:
+    """One ``TransportLayerLogic`` with a frame inbox (its non-blocking ``rxfn``)."""
+
+    def __init__(self, address: isotp.Address, config: IsoTpConfig, send: Callable[[can.Message], None],
+                 on_error: Callable[[Exception], None]) -> None:
+        self.inbox: collections.deque[isotp.CanMessage] = collections.deque()
+        self.logic = isotp.TransportLayerLogic(rxfn=self._rx, txfn=lambda m: send(to_can(m)), address=address,
+                                               error_handler=on_error, params=config.params())
+
+    def _rx(self) -> isotp.CanMessage | None:
+        return self.inbox.popleft() if self.inbox else None
+
+    def process(self) -> list[bytes]:
+        """Run the state machine over every queued frame; returns the complete payloads."""
+        out: list[bytes] = []
+        while True:
+            self.logic.process()
+            while self.logic.available():
+                data = self.logic.recv()
+                if data is not None:
+                    out.append(bytes(data))
+            if not self.inbox:
+                return out
+
+    def busy(self) -> bool:
+        return self.logic.transmitting() or self.logic.is_rx_active()
+
+
+class AsyncIsoTp:
+    """Server-side ISO-TP on a bus owned by someone else, driven by an asyncio loop.
+
+    Parameters
+    ----------
+    loop : the running loop (all methods are called in its thread).
+    config : :class:`IsoTpConfig`.
+    send : sends one CAN frame now (the owner's ``bus.send``; may raise ``can.CanError``/``OSError``).
+    on_request : ``on_request(payload, functional)`` for every complete request.
+    on_error : ISO-TP protocol errors (time-outs, unexpected frames); default: counted only.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, config: IsoTpConfig, send: Callable[[can.Message], None],
+                 on_request: Callable[[bytes, bool], None],
+                 on_error: Callable[[Exception], None] | None = None) -> None:
+        self.loop = loop
+        self.config = config
+        self.on_request = on_request
+        self.errors = 0
+        self.send_errors = 0
+        self._user_error = on_error
+        self._send = send
+        self.physical = _Link(config.server_address(), config, self._tx, self._error)
+        self.functional = _Link(config.server_functional_address(), config, self._tx, self._error)
+        self._timer: asyncio.TimerHandle | None = None
+        self._closed = False
+
+    @property
+    def ids(self) -> frozenset[int]:
+        return frozenset({self.config.request_id, self.config.functional_id})
+
+    def _tx(self, msg: can.Message) -> None:
+        try:
+            self._send(msg)
+        except (can.CanError, OSError) as exc:
+            self.send_errors += 1
+            self._error(exc)
+
+    def _error(self, exc: Exception) -> None:
+        self.errors += 1
+        if self._user_error is not None:
+            self._user_error(exc)
+
+    def feed(self, msg: can.Message) -> None:
+        """A frame on one of the request IDs (call in the loop thread)."""
+        if self._closed or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            return
+        if msg.arbitration_id == self.config.request_id:
+            link, functional = self.physical, False
+        elif msg.arbitration_id == self.config.functional_id:
+            link, functional = self.functional, True
+        else:
+            return
+        link.inbox.append(from_can(msg))
+        self._run(link, functional)
+
+    def _run(self, link: _Link, functional: bool) -> None:
+        for payload in link.process():
+            self.on_request(payload, functional)
+        self._schedule()
+
+    def send(self, payload: bytes) -> None:
+        """Queue a response (single or multi-frame) on the response ID and start sending."""
+        if self._closed:
+            return
+        self.physical.logic.send(payload)
+        self._run(self.physical, False)
+
+    def _schedule(self) -> None:
+        if self._closed:
+            return
+        busy = self.physical.busy() or self.functional.busy()
+        if not busy:
+            return
+        delay = self.physical.logic.next_cf_delay()
+        delay = 0.001 if delay is None else max(delay, 0.0)
+        if self._timer is not None:
+            self._timer.cancel()
+        self._timer = self.loop.call_later(delay, self._pump)
+
+    def _pump(self) -> None:
+        self._timer = None
+        for link, functional in ((self.physical, False), (self.functional, True)):
+            self._run_quiet(link, functional)
+        self._schedule()
+
+    def _run_quiet(self, link: _Link, functional: bool) -> None:
+        for payload in link.process():
+            self.on_request(payload, functional)
+
+    def close(self) -> None:
+        self._closed = True
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+
+def client_stack(bus: can.BusABC, notifier: can.Notifier, config: IsoTpConfig) -> isotp.NotifierBasedCanStack:
+    """The tester's ISO-TP stack (threads of its own; ``start()``/``stop()`` it around use)."""
+    return isotp.NotifierBasedCanStack(bus, notifier, address=config.client_address(), params=config.params())

@@ -1,0 +1,5 @@
+import sys
+
+from tcu_diag.cli import main
+
+sys.exit(main())
