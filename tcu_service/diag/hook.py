@@ -41,6 +41,8 @@ from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
 
 #: lost-communication tests start this long into an operation cycle (or once the message was valid)
 STARTUP_GRACE_S = 1.0
+#: a message counts as lost after this long without a good frame (the reaction ladder's 100 ms rule)
+LOST_AFTER_S = 0.100
 #: 0x78 is sent this long after a request whose answer is not ready (margin below P2 = 50 ms)
 PENDING_AFTER_S = P2_SERVER_S - 0.015
 #: while still pending, 0x78 is repeated at this interval (below P2* = 5 s)
@@ -262,8 +264,10 @@ def evaluate_tests(node, inputs: TcuInputs, out: TcuOutputs, t_cycle_s: float, p
             res[f"lost_{key}"] = False
             res[f"e2e_{key}"] = False
         else:
+            # lost: no good frame for the ladder's 100 ms (a 30 ms INVALID blip is not a loss)
             tested = v.ever_valid or t_cycle_s >= STARTUP_GRACE_S
-            res[f"lost_{key}"] = (not v.e2e_fault) if tested else None
+            lost = v.stale_s >= LOST_AFTER_S and not v.e2e_fault
+            res[f"lost_{key}"] = True if tested and lost else None
             res[f"e2e_{key}"] = True if v.e2e_fault else None
     ladder = node.ladder
     res["intrusion"] = ladder.intrusions > prev.intrusions
@@ -348,6 +352,7 @@ class DiagHook:
         self.tests = TestState()
         self.last_inputs: TcuInputs | None = None
         self.last_outputs: TcuOutputs | None = None
+        self._prev_outputs: TcuOutputs | None = None
         self.t_start_s: float | None = None
         self._t_prev: float | None = None
         self._saved_revision = -1
@@ -499,6 +504,7 @@ class DiagHook:
         self._t_prev = t_s
         self.server.tick(t_s)
         out = self.routine.step(inputs, out, t_s)
+        self._prev_outputs = self.last_outputs  # the state before this cycle's reaction (freeze frame)
         self.last_inputs, self.last_outputs = inputs, out
         revision = self.memory.revision
         if self._events:
@@ -514,7 +520,9 @@ class DiagHook:
         return replace(out, dtc_event_count=self.memory.events)
 
     def _freeze(self, d: ids.DtcDef, t_s: float) -> dict[int, dict]:
-        inputs, out = self.last_inputs or TcuInputs(), self.last_outputs or TcuOutputs()
+        # inputs of the detecting cycle; gear and phase as before the TCU reacted to the fault
+        inputs = self.last_inputs or TcuInputs()
+        out = self._prev_outputs or self.last_outputs or TcuOutputs()
         frame_id, age_ms, data = 0xFFFF, 0, bytes(8)
         if d.trigger == "*" and self.last_intrusion is not None:
             t_f, frame_id, data = self.last_intrusion
