@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--dtc-store", metavar="PATH",
                       help="persistent fault memory (default $XDG_STATE_HOME/hev-dct-tcu/dtc.json, "
                            "else ~/.local/state/hev-dct-tcu/dtc.json)")
-    diag.add_argument("--vin", type=_vin, default="", help="configured VIN (17 characters; a VIN written "
+    diag.add_argument("--vin", type=_vin, default=None, help="configured VIN (17 characters; a VIN written "
                                                             "with 0x2E WriteDataByIdentifier takes precedence)")
     diag.add_argument("--diag-secret", metavar="TEXT", default=None,
                       help="SecurityAccess secret (default: the documented development secret)")
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
 
         secret = args.diag_secret.encode("utf-8") if args.diag_secret else None
         try:
-            hook = DiagHook(args.dtc_store, vin=args.vin, **({"secret": secret} if secret else {}))
+            hook = DiagHook(args.dtc_store, vin=args.vin or "", **({"secret": secret} if secret else {}))
         except OSError as exc:
             print(f"tcu-service: error: cannot use the diagnostic store: {exc}", file=sys.stderr)
             return 2

@@ -69,3 +69,16 @@ def make_frame(transmitter: E2ETransmitter) -> Callable[..., can.Message]:
         return transmitter.frame(name, v)
 
     return _make
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_state_home(tmp_path_factory):
+    """The TCU's default fault-memory store lives under $XDG_STATE_HOME: keep tests (and the
+    processes they start) out of the user's real state directory."""
+    old = os.environ.get("XDG_STATE_HOME")
+    os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("xdg_state"))
+    yield
+    if old is None:
+        os.environ.pop("XDG_STATE_HOME", None)
+    else:
+        os.environ["XDG_STATE_HOME"] = old

@@ -1,0 +1,188 @@
+"""Diagnostics in real time across processes (``realtime`` marker: not in the default run).
+
+* ``kill -9`` of a process writing the store, 100 times (``tests/diag_kill_driver.py``), and of
+  the real ``tcu-service run`` a few times: the store always loads.
+* ``tcu-service run`` + ``plant-emulator run`` (ESC silenced by a scenario fault) + ``tcu-diag``
+  as separate processes over ``udp_multicast`` inside a private network namespace
+  (:func:`tcu_bench.netns.netns_command`; skipped with the reason where it cannot be made). Every
+  process is bounded in time and stopped by its PID.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tcu_bench.netns import netns_command, netns_unavailable_reason
+from tcu_service.diag import store
+
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.realtime
+
+
+def test_kill_9_during_store_writes_100_times_store_always_loads(tmp_path):
+    path = tmp_path / "dtc.json"
+    r = subprocess.run([sys.executable, str(REPO / "tests" / "diag_kill_driver.py"), str(path), "100", "42"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["failures"] == [] and summary["backups"] == []
+    assert summary["loaded"] >= 90  # (a child killed before its first write leaves the previous file)
+    # each child that got its start-up write on disk advanced the operation cycle: the kills land
+    # before, during and after writes (the figure varies with the machine load)
+    assert summary["last_operation_cycle"] >= 10
+
+
+def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> None:
+    if proc.poll() is None:
+        os.kill(proc.pid, sig)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+
+
+def test_kill_9_of_the_tcu_service_keeps_the_store_loadable(tmp_path):
+    path = tmp_path / "dtc.json"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    for i, delay in enumerate((1.3, 1.6, 2.1)):  # while the lost-communication DTCs are being stored
+        proc = subprocess.Popen([sys.executable, "-m", "tcu_service", "run", "--interface", "virtual", "--channel",
+                                 f"kill{i}", "--controller", "pd", "--dtc-store", str(path), "--duration", "60"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            deadline = time.monotonic() + 60
+            line = ""
+            while "running on" not in line and time.monotonic() < deadline:
+                line = proc.stderr.readline()
+                if not line and proc.poll() is not None:
+                    break
+            assert "running on" in line, line
+            time.sleep(delay)
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+        finally:
+            _stop(proc, signal.SIGKILL)
+            proc.stderr.close()
+        result = store.load(path)
+        assert not result.corrupt and result.data is not None, result.message
+        assert result.data["memory"]["operation_cycle"] == i + 1
+
+
+SCENARIO = """
+seed = 0
+[scenario]
+name = "esc_lost"
+description = "1st gear at 21 km/h, ESC silenced after 2.5 s"
+duration_s = 6.0
+initial_gear = 1
+initial_speed_kmh = 21.0
+driver_torque_nm = 60.0
+motor_base_torque_nm = 0.0
+inertia_phase_time_ms = 400.0
+tcu_required = true
+events = []
+
+[[faults]]
+kind = "silence_node"
+target = "ESC"
+start_s = 2.5
+"""
+
+DRIVER = r"""
+import json, os, signal, subprocess, sys, time
+group, store_path, scenario = sys.argv[1:4]
+env = dict(os.environ, PYTHONUNBUFFERED="1")
+bus = ["--interface", "udp_multicast", "--channel", group]
+out = {}
+def run_diag(*args, timeout=60):
+    r = subprocess.run([sys.executable, "-m", "tcu_diag", *bus, "--timeout", "1.0", *args],
+                       capture_output=True, text=True, timeout=timeout, env=env)
+    return {"rc": r.returncode, "out": r.stdout, "err": r.stderr}
+def start_tcu():
+    p = subprocess.Popen([sys.executable, "-m", "tcu_service", "run", *bus, "--dtc-store", store_path,
+                          "--vin", "WVWZZZ1KZAW000001", "--duration", "120"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 90
+    line = ""
+    while "running on" not in line and time.monotonic() < deadline:
+        line = p.stderr.readline()
+        if not line and p.poll() is not None:
+            break
+    return p, line
+def stop(p, sig=signal.SIGTERM):
+    if p.poll() is None:
+        os.kill(p.pid, sig)
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            os.kill(p.pid, signal.SIGKILL); p.wait(5)
+procs = []
+try:
+    out["no_tcu"] = run_diag("info")
+    tcu, line = start_tcu(); procs.append(tcu)
+    out["tcu_line"] = line
+    emu = subprocess.Popen([sys.executable, "-m", "plant_emulator", "run", *bus, "--scenario", scenario,
+                            "--wait-tcu", "30"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    procs.append(emu)
+    try:
+        emu.wait(150)
+    except subprocess.TimeoutExpired:
+        stop(emu)
+    out["emu_rc"] = emu.returncode
+    out["info"] = run_diag("info")
+    out["read_dtc"] = run_diag("read-dtc", "--mask", "0x08")
+    out["snapshot"] = run_diag("snapshot", "U0121-87")
+    out["supported"] = run_diag("read-dtc", "--mask", "0xFF")
+    stop(tcu)
+    out["tcu_rc"] = tcu.returncode
+    tcu_err = tcu.stderr.read(); tcu.stderr.close()
+    out["tcu_err"] = tcu_err[-3000:]
+    tcu, line = start_tcu(); procs.append(tcu)
+    out["after_restart"] = run_diag("read-dtc", "--mask", "0x08")
+    out["clear"] = run_diag("clear-dtc")
+    stop(tcu); tcu.stderr.close()
+    tcu, line = start_tcu(); procs.append(tcu)
+    time.sleep(0.5)
+    out["after_clear"] = run_diag("read-dtc", "--mask", "0x08")
+    stop(tcu); tcu.stderr.close()
+finally:
+    for p in procs:
+        stop(p, signal.SIGKILL)
+print("RESULT " + json.dumps(out))
+"""
+
+
+def test_cross_process_tester_over_udp_multicast_in_a_namespace(tmp_path):
+    reason = netns_unavailable_reason()
+    if reason:
+        pytest.skip(f"no private network namespace: {reason}")
+    scenario = tmp_path / "esc_lost.toml"
+    scenario.write_text(SCENARIO)
+    store_path = tmp_path / "dtc.json"
+    r = subprocess.run(netns_command([sys.executable, "-c", DRIVER, "ff11::4843:5531", str(store_path), str(scenario)]),
+                       capture_output=True, text=True, timeout=900, cwd=REPO)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, (r.returncode, r.stdout[-2000:], r.stderr[-3000:])
+    out = json.loads(lines[-1][len("RESULT "):])
+    assert out["no_tcu"]["rc"] == 1 and "0x7E1" in out["no_tcu"]["err"] and "0x7E9" in out["no_tcu"]["err"]
+    assert len(out["no_tcu"]["err"].strip().splitlines()) == 1
+    assert "running on" in out["tcu_line"]
+    info = out["info"]
+    assert info["rc"] == 0, info
+    assert "WVWZZZ1KZAW000001" in info["out"] and "HEVDCT-TCU-01" in info["out"]
+    assert out["read_dtc"]["rc"] == 0 and "U0121-87" in out["read_dtc"]["out"], out["read_dtc"]
+    snap = out["snapshot"]
+    assert snap["rc"] == 0 and "vehicle speed" in snap["out"] and "0x0D0 ESC_WheelSpeeds" in snap["out"], snap
+    assert out["supported"]["rc"] == 0
+    assert "intrusion" not in out["tcu_err"]  # the looped-back response frames are our own echoes
+    assert "U0121-87" in out["after_restart"]["out"], out["after_restart"]
+    assert out["clear"]["rc"] == 0
+    assert "U0121-87" not in out["after_clear"]["out"], out["after_clear"]
