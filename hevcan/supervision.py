@@ -11,6 +11,9 @@ Per frame (``on_frame``):
   is ignored with verdict ``WRONG_FORMAT`` and counted (``RxCounters.format_errors``), so it never
   reaches the E2E state machine (an FD copy of a sensor frame would otherwise look REPEATED);
 * unknown IDs are ignored and counted;
+* the node's diagnostic request IDs (``diagnostic_ids``: raw ISO-TP, no E2E) are known:
+  ``DIAGNOSTIC``, handed to the node's diagnostic server, never checked here; the diagnostic
+  response ID is one of the node's own TX IDs like any other (another sender = intrusion);
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
   frame we sent recently (``udp_multicast`` loops our own datagrams back, DESIGN §5);
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
@@ -55,6 +58,7 @@ class FrameVerdict(Enum):
     WRONG_FORMAT = "WRONG_FORMAT"  # FD/extended/remote/error frame: not the DBC message of its ID
     INTRUSION = "INTRUSION"  # one of our own TX IDs, sent by someone else
     ECHO = "ECHO"  # our own frame looped back by the bus (udp_multicast)
+    DIAGNOSTIC = "DIAGNOSTIC"  # a diagnostic request ID (raw ISO-TP frame for the UDS server)
 
 
 class E2EProfileStatus(Enum):
@@ -201,6 +205,7 @@ class RxCounters:
     intrusions: int
     format_errors: int  # frames ignored because their format is not the DBC's (WRONG_FORMAT)
     echoes: int
+    diagnostic_frames: int  # frames on the diagnostic request IDs
     timeouts: int  # transitions into INVALID caused by missing frames
     invalid_events: int  # all transitions into INVALID
 
@@ -215,6 +220,9 @@ class RxSupervisor:
     own_tx_ids : frame IDs this node sends; seeing them from the bus is an intrusion.
     config : E2E_SM configuration.
     echo_memory : how many recently sent frames per own ID are remembered as echoes.
+    diagnostic_ids : diagnostic request IDs this node answers (verdict ``DIAGNOSTIC``).
+    echo_memory_by_id : per-ID override of ``echo_memory`` (an ISO-TP response sends up to a
+        block of consecutive frames back to back, all of which may loop back).
     """
 
     def __init__(
@@ -224,6 +232,8 @@ class RxSupervisor:
         own_tx_ids: Iterable[int] = (),
         config: E2ESmConfig | None = None,
         echo_memory: int = 4,
+        diagnostic_ids: Iterable[int] = (),
+        echo_memory_by_id: Mapping[int, int] | None = None,
     ) -> None:
         self.codec = codec
         self.config = config or E2ESmConfig()
@@ -236,7 +246,10 @@ class RxSupervisor:
         by_id = {sp.frame_id: sp for sp in codec.specs}
         self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
-        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
+        sizes = echo_memory_by_id or {}
+        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=sizes.get(i, echo_memory)) for i in self.own_tx_ids}
+        self.diagnostic_ids = frozenset(diagnostic_ids)
+        self._diagnostic = 0
         self._e2e_errors = 0
         self._sequence_errors = 0
         self._unknown = 0
@@ -291,6 +304,9 @@ class RxSupervisor:
             self.last_intrusion_id = frame_id
             return FrameVerdict.INTRUSION
         if rx is None:
+            if frame_id in self.diagnostic_ids:
+                self._diagnostic += 1
+                return FrameVerdict.DIAGNOSTIC
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         verdict, values, good = self._check(rx, bytes(data), dlc)
@@ -437,6 +453,7 @@ class RxSupervisor:
             format_errors=self._format_errors,
             intrusions=self._intrusions,
             echoes=self._echo_count,
+            diagnostic_frames=self._diagnostic,
             timeouts=self._timeouts,
             invalid_events=self._invalid_events,
         )

@@ -21,6 +21,14 @@ PROG = "tcu-service"
 COMMANDS = (run, design)
 
 
+def _vin(text: str) -> str:
+    from hevcan.diag.ids import valid_vin
+
+    if not valid_vin(text):
+        raise argparse.ArgumentTypeError(f"not a VIN (17 characters 0-9, A-Z without I, O, Q): {text!r}")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description="HEV dry-DCT gear-shift TCU over CAN",
                                      epilog=EXIT_CODES_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)

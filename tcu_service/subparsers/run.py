@@ -34,6 +34,14 @@ def _positive(text: str) -> float:
     return value
 
 
+def _vin(text: str) -> str:
+    from hevcan.diag.ids import valid_vin
+
+    if not valid_vin(text):
+        raise argparse.ArgumentTypeError(f"not a VIN (17 characters 0-9, A-Z without I, O, Q): {text!r}")
+    return text
+
+
 def add_subparser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "run", help="run the TCU on a CAN bus (10 ms cycle)",
@@ -57,6 +65,15 @@ def add_subparser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--timing-log", metavar="FILE",
                    help="write the TCU's own timestamps (deadline, wake-up, step, each send, GC pauses) "
                         "as CSV on exit (timing analysis, tcu_bench.twoproc)")
+    diag = p.add_argument_group("diagnostics (UDS over ISO-TP on the same bus; docs/DIAGNOSTICS.md)")
+    diag.add_argument("--dtc-store", metavar="PATH",
+                      help="persistent fault memory (default $XDG_STATE_HOME/hev-dct-tcu/dtc.json, "
+                           "else ~/.local/state/hev-dct-tcu/dtc.json)")
+    diag.add_argument("--vin", type=_vin, default=None, help="configured VIN (17 characters; a VIN written "
+                                                            "with 0x2E WriteDataByIdentifier takes precedence)")
+    diag.add_argument("--diag-secret", metavar="TEXT", default=None,
+                      help="SecurityAccess secret (default: the documented development secret)")
+    diag.add_argument("--no-diag", action="store_true", help="no diagnostics (no UDS server, no fault memory)")
     p.set_defaults(func=run)
     return p
 
@@ -70,7 +87,8 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
     return ServiceConfig(interface=args.interface, channel=args.channel, controller=args.controller,
                          ff_error=args.ff_error, log=args.log, duration_s=args.duration,
                          ticker_mode=args.ticker, gc_mode=args.gc, timing_log=args.timing_log,
-                         rt_priority=args.rt_priority)
+                         rt_priority=args.rt_priority, diagnostics=not args.no_diag, dtc_store=args.dtc_store,
+                         vin=args.vin, diag_secret=args.diag_secret)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -85,4 +103,19 @@ def run(args: argparse.Namespace) -> int:
 
     from tcu_service.service import run_configured
 
-    return asyncio.run(run_configured(config))
+    node = None
+    if config.diagnostics:
+        from tcu_service.control.designfile import DesignFileError
+        from tcu_service.diag.hook import DiagHook
+        from tcu_service.node import TcuNode
+
+        secret = config.diag_secret.encode("utf-8") if config.diag_secret else None
+        try:
+            hook = DiagHook(config.dtc_store, vin=config.vin or "", **({"secret": secret} if secret else {}))
+        except OSError as exc:
+            raise UsageError(f"cannot use the diagnostic store: {exc}; choose another --dtc-store") from None
+        try:
+            node = TcuNode(controller=config.controller, ff_error=config.ff_error, diag=hook)
+        except DesignFileError as exc:  # missing or stale design files: the message names the fix
+            raise UsageError(str(exc)) from None
+    return asyncio.run(run_configured(config, node=node))
