@@ -71,7 +71,7 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=10)
 
 
-def first_frame_multicast(tcu_ids: set[int]) -> float:
+def first_frame_multicast(tcu_ids: set[int], env: dict[str, str] | None = None) -> float:
     """Popen → first TCU frame seen by a receiver on the group (s)."""
     import can
 
@@ -81,7 +81,8 @@ def first_frame_multicast(tcu_ids: set[int]) -> float:
         argv = [*_script("tcu-service", "tcu_service"), "run", "--interface", "udp_multicast",
                 "--channel", GROUP, "--duration", "60"]
         launch_wall, launch = time.time(), time.perf_counter()
-        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+                                env=env)
         try:
             while True:
                 msg = rx.recv(timeout=1.0)
@@ -97,14 +98,14 @@ def first_frame_multicast(tcu_ids: set[int]) -> float:
             _stop(proc)
 
 
-def first_frame_timing_log(tmp: Path) -> float:
+def first_frame_timing_log(tmp: Path, env: dict[str, str] | None = None) -> float:
     """Popen → the service's first ``send`` mark (its own ``--timing-log``), virtual bus (s)."""
     log = tmp / "timing.csv"
     argv = [*_script("tcu-service", "tcu_service"), "run", "--interface", "virtual", "--channel",
             "bench-startup", "--duration", "1.0", "--timing-log", str(log)]
     offset = time.time() - time.monotonic()  # the service's log uses the same wall - monotonic offset
     launch = time.monotonic()
-    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, timeout=TIMEOUT_S)
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, timeout=TIMEOUT_S, env=env)
     with open(log, encoding="utf-8") as fh:
         sends = [float(r["t_wall"]) for r in csv.DictReader(fh) if r["kind"] == "send"]
     return min(sends) - offset - launch
@@ -115,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="rounds (default 5)")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     ap.add_argument("--no-netns", action="store_true", help="do not re-run inside a private network namespace")
+    ap.add_argument("--also-tree", metavar="DIR",
+                    help="also time simulate and first frame with another source tree first on PYTHONPATH "
+                         "(e.g. an older commit unpacked with git archive), interleaved in the same rounds")
     ap.add_argument("--in-netns", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.repeat < 1:
@@ -129,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         reason = None if args.no_netns else netns_unavailable_reason()
         if not args.no_netns and reason is None:
             cmd = netns_command([sys.executable, str(Path(__file__).resolve()), "--in-netns",
-                                 "--repeat", str(args.repeat), *(["--json", args.json] if args.json else [])])
+                                 "--repeat", str(args.repeat), *(["--json", args.json] if args.json else []),
+                                 *(["--also-tree", args.also_tree] if args.also_tree else [])])
             return subprocess.run(cmd, check=False, timeout=TIMEOUT_S * 4 * args.repeat).returncode
         mode = f"first-send mark of the service's --timing-log on a virtual bus ({reason or '--no-netns'})"
 
@@ -143,18 +148,26 @@ def main(argv: list[str] | None = None) -> int:
     dbc = str(dbc_path())
     py = sys.executable
     rows: dict[str, list[float]] = {"imports_mpl": [], "simulate": [], "imports_dbc": [], "first_frame": []}
+    trees: list[tuple[str, dict[str, str] | None]] = [("", None)]
+    if args.also_tree:
+        other = {**os.environ, "PYTHONPATH": str(Path(args.also_tree).resolve())}
+        trees.append(("_other_tree", other))
+        rows.update({"simulate_other_tree": [], "first_frame_other_tree": []})
     with tempfile.TemporaryDirectory(prefix="bench_startup_") as tmpdir:
         tmp = Path(tmpdir)
         for k in range(args.repeat):
             rows["imports_mpl"].append(_timed([py, "-c", "import numpy, can, cantools, matplotlib.pyplot"]))
-            out = tmp / f"sim{k}"
-            rows["simulate"].append(_timed([*_script("tcu-bench", "tcu_bench"), "simulate", "--out", str(out)]))
-            shutil.rmtree(out, ignore_errors=True)
+            for suffix, env in trees:
+                out = tmp / f"sim{k}{suffix}"
+                rows[f"simulate{suffix}"].append(
+                    _timed([*_script("tcu-bench", "tcu_bench"), "simulate", "--out", str(out)], env=env))
+                shutil.rmtree(out, ignore_errors=True)
             rows["imports_dbc"].append(_until_done([py, "-c", DBC_BASELINE, dbc]))
-            if mode.startswith("udp_multicast"):
-                rows["first_frame"].append(first_frame_multicast(tcu_ids))
-            else:
-                rows["first_frame"].append(first_frame_timing_log(tmp))
+            for suffix, env in trees:
+                if mode.startswith("udp_multicast"):
+                    rows[f"first_frame{suffix}"].append(first_frame_multicast(tcu_ids, env))
+                else:
+                    rows[f"first_frame{suffix}"].append(first_frame_timing_log(tmp, env))
     med = {k: statistics.median(v) for k, v in rows.items()}
     res = {
         "repeat": args.repeat,
@@ -174,6 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  import numpy, can, cantools + load the DBC       {med['imports_dbc']:.3f} s")
     print(f"  tcu-service run: launch → first frame            {med['first_frame']:.3f} s"
           f"   ratio {res['first_frame_ratio']:.2f} (target ≤ 1.5)")
+    if args.also_tree:
+        res["also_tree"] = args.also_tree
+        res["simulate_ratio_other_tree"] = med["simulate_other_tree"] / med["imports_mpl"]
+        res["first_frame_ratio_other_tree"] = med["first_frame_other_tree"] / med["imports_dbc"]
+        print(f"  {args.also_tree}: tcu-bench simulate {med['simulate_other_tree']:.3f} s ratio "
+              f"{res['simulate_ratio_other_tree']:.2f}; first frame {med['first_frame_other_tree']:.3f} s ratio "
+              f"{res['first_frame_ratio_other_tree']:.2f}")
     print(f"  first frame measured by: {mode}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
