@@ -195,7 +195,7 @@ def test_tcu_service_run_without_design_files_exits_2_without_traceback(tmp_path
     assert len(lines) == 1 and REGENERATE_COMMAND in lines[0]
 
 
-def test_controller_takes_designs_from_the_given_calibration_only() -> None:
+def test_controller_loads_the_design_of_every_upshift() -> None:
     ctl = TcuController(NOMINAL, "hinf")
     assert sorted(ctl.designs) == [1, 2, 3, 4, 5]
     assert all(d.calibration_sha256 == calibration_hash(NOMINAL) for d in ctl.designs.values())
