@@ -66,6 +66,17 @@ def test_shipped_design_files_match_a_fresh_design(regenerated: Path, pair) -> N
             assert shipped.params[key] == v, f"{key}: {hint}"
 
 
+def test_design_all_command_writes_the_same_files(regenerated: Path, tmp_path: Path, capsys) -> None:
+    from tcu_service.cli import main
+
+    assert main(["design", "--all", "--out-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for f, t in gear_pairs():
+        name = design_filename(f, t)
+        assert name in out
+        assert (tmp_path / name).read_bytes() == (regenerated / name).read_bytes()
+
+
 def test_file_round_trip_is_bit_exact(tmp_path: Path) -> None:
     d = build_designs()[2]
     back = read_design(write_design(d, tmp_path))
