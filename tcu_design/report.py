@@ -26,10 +26,14 @@ from typing import Any
 import control
 import numpy as np
 
+from tcu_design.design import (
+    InertiaDesign,
+    crossover_frequencies,
+    design_inertia_controller,
+)
 from tcu_service.calibration import NOMINAL, Calibration
-from tcu_design.design import InertiaDesign, crossover_frequencies, design_inertia_controller
 
-__all__ = ["add_arguments", "report", "run", "main", "design_to_json", "parse_shift", "SHIFT_CHOICES"]
+__all__ = ["SHIFT_CHOICES", "add_arguments", "design_to_json", "main", "parse_shift", "report", "run"]
 
 SHIFT_CHOICES = ("1-2", "2-3", "3-4", "4-5", "5-6")
 
