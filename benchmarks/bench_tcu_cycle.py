@@ -1,11 +1,15 @@
-"""TCU cycle benchmark (issue 5 "Performance"): per-cycle compute and 10 ms tick lateness.
+"""TCU cycle benchmark: per-cycle compute and 10 ms tick lateness.
 
 1. **Compute**: the plant emulator (``upshift_1_2``, repeated) produces realistic frames in
    lockstep; per TCU cycle the timed section is: deliver the cycle's received frames to
    ``TcuNode.on_message`` (decode, E2E, range; 6 frames + ``PLANT_Truth`` ignored), ``TcuNode.step``
    (supervision tick, snapshot, controller, guard, encode the five frames) and ``bus.send`` of the
-   five frames on a python-can ``virtual`` bus. The emulator's own time is not counted.
-   Reported: median / p99 / max in µs, without and with the sends.
+   five frames on a python-can ``virtual`` bus *that has a receiver* (a second bus object on the
+   channel, drained outside the timed section: python-can copies each frame for it, as a real
+   bus delivers it). The emulator's own time is not counted. Reported: median / p99 / max in µs,
+   without and with the sends (targets, with the sends: median ≤ 200 µs, p99 ≤ 500 µs).
+   ``--before DIR`` runs this part also for another source tree (``git archive REV | tar -x -C
+   DIR``), interleaved round by round in fresh processes, so both see the same machine load.
 2. **Ticker**: the real :class:`tcu_service.ticker.Ticker` at 10 ms with the same per-cycle work
    in its callback, for ``--cycles`` ticks (default 3000 = 30 s; ``--long`` = 60000 = 10 min);
    lateness against the absolute deadline p50 / p99 / max and missed ticks. ``--load`` runs it a
@@ -18,7 +22,7 @@ Usage::
                                          [--ticker auto|timerfd|call_at|hybrid] [--compute-cycles N]
                                          [--skip-compute] [--json FILE]
 
-Measured figures and the method are in the TCU report (issue 5 note).
+    python benchmarks/bench_tcu_cycle.py --no-ticker --before DIR [--rounds 3]   # side by side
 """
 
 from __future__ import annotations
@@ -78,6 +82,7 @@ def bench_compute(cycles: int, controller: str) -> dict[str, float]:
     codec = CanCodec()
     src = FrameSource(codec)
     bus = can.Bus(interface="virtual", channel=f"bench-{os.getpid()}")
+    receiver = can.Bus(interface="virtual", channel=f"bench-{os.getpid()}")  # the plant's side of the bus
     node = TcuNode(codec, controller=controller)
     compute, with_send = [], []
     frames: list[can.Message] = []
@@ -102,8 +107,11 @@ def bench_compute(cycles: int, controller: str) -> dict[str, float]:
             c = perf()
             compute.append((b - a) * 1e6)
             with_send.append((c - a) * 1e6)
+            while receiver.recv(timeout=0) is not None:  # outside the timed section
+                pass
     finally:
         bus.shutdown()
+        receiver.shutdown()
     return {"cycles": len(compute), "compute_median_us": _q(compute, 0.5), "compute_p99_us": _q(compute, 0.99),
             "compute_max_us": max(compute), "with_send_median_us": _q(with_send, 0.5),
             "with_send_p99_us": _q(with_send, 0.99), "with_send_max_us": max(with_send)}
@@ -182,6 +190,41 @@ def bench_ticker(cycles: int, controller: str, mode: str, load: bool) -> dict[st
     return res
 
 
+def side_by_side(args) -> int:
+    """The compute part for this tree and ``args.before``, interleaved, each run in a fresh process."""
+    import statistics
+    import tempfile
+    from pathlib import Path
+
+    here = Path(__file__).resolve()
+    trees = {"this tree": here.parents[1], "before": Path(args.before).resolve()}
+    got: dict[str, dict[str, list[float]]] = {k: {"median": [], "p99": []} for k in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.rounds):
+            for label, tree in trees.items():
+                out = Path(tmp) / f"{i}_{label.replace(' ', '_')}.json"
+                env = dict(os.environ, PYTHONPATH=str(tree))
+                subprocess.run([sys.executable, str(here), "--no-ticker", "--compute-cycles", str(args.compute_cycles),
+                                "--controller", args.controller, "--json", str(out)], cwd=str(tree), env=env,
+                               check=True, stdout=subprocess.DEVNULL, timeout=600)
+                r = json.loads(out.read_text())["compute"]
+                got[label]["median"].append(r["with_send_median_us"])
+                got[label]["p99"].append(r["with_send_p99_us"])
+                print(f"round {i + 1} {label:>9}: with 5 sends median {r['with_send_median_us']:.0f} µs, "
+                      f"p99 {r['with_send_p99_us']:.0f} µs (compute only: median {r['compute_median_us']:.0f} µs)",
+                      flush=True)
+    summary = {k: {m: statistics.median(v) for m, v in d.items()} for k, d in got.items()}
+    for k, d in summary.items():
+        print(f"{k:>9}: median of rounds — cycle median {d['median']:.0f} µs, p99 {d['p99']:.0f} µs")
+    a, b = summary["this tree"], summary["before"]
+    print(f"ratio before / this tree: median {b['median'] / a['median']:.2f}×, p99 {b['p99'] / a['p99']:.2f}× "
+          f"(2 cores shared with other work: absolute figures vary with the load)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"rounds": got, "summary": summary}, fh, indent=2)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cycles", type=int, default=3000, help="ticker cycles (default 3000 = 30 s)")
@@ -193,8 +236,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fifo", action="store_true", help="run with SCHED_FIFO priority 50 (needs CAP_SYS_NICE)")
     p.add_argument("--skip-compute", action="store_true")
     p.add_argument("--skip-idle", action="store_true", help="with --load: only the loaded ticker run")
+    p.add_argument("--no-ticker", action="store_true", help="compute part only")
+    p.add_argument("--before", type=str, default=None, metavar="DIR",
+                   help="also measure the compute part of another source tree, side by side")
+    p.add_argument("--rounds", type=int, default=3, help="with --before: interleaved rounds per tree")
     p.add_argument("--json", metavar="FILE")
     args = p.parse_args(argv)
+    if args.before:
+        return side_by_side(args)
     cycles = 60000 if args.long else args.cycles
     if args.fifo:
         try:
@@ -210,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
               f"p99 {r['compute_p99_us']:.0f} µs, max {r['compute_max_us']:.0f} µs; "
               f"with 5 sends: median {r['with_send_median_us']:.0f} µs, p99 {r['with_send_p99_us']:.0f} µs",
               flush=True)
-    runs = ([] if args.skip_idle else [False]) + ([True] if args.load else [])
+    runs = [] if args.no_ticker else ([] if args.skip_idle else [False]) + ([True] if args.load else [])
     for load in runs:
         r = bench_ticker(cycles, args.controller, args.ticker, load)
         results["ticker_load" if load else "ticker_idle"] = r

@@ -13,7 +13,7 @@ machine are ours (``hevcan.supervision``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,12 +76,15 @@ class _IntelLayout:
     cantools' generic ``Message.encode``/``decode`` cost ≈ 8 µs per frame here, most of it
     generic dispatch; with 7–12 frames per 10 ms on each side that alone eats the simulated-time
     speed budget. For Intel-order signals a frame is a little-endian 64-bit integer and each signal
-    a contiguous bit field, so packing is a shift and a mask. Physical↔raw conversion is still
-    cantools' own (``signal.conversion``), and a test checks byte identity with
-    ``Message.encode``/``decode`` over random values for every message.
+    a contiguous bit field, so packing is a shift and a mask. The packer and unpacker of each
+    message are generated once (straight-line code, one line per signal): linear and identity
+    conversions are written out with cantools' own formulas and constants (``(v - offset) /
+    scale`` rounded; ``raw * scale + offset``), any other conversion calls cantools'
+    ``signal.conversion``. A test checks byte identity with ``Message.encode``/``decode`` over
+    random values for every message.
     """
 
-    def __init__(self, message: Message) -> None:
+    def __init__(self, message: Message, spec: MessageSpec | None = None) -> None:
         self.length = message.length
         self.fields = tuple(
             (
@@ -94,6 +97,61 @@ class _IntelLayout:
             )
             for s in message.signals
         )
+        ns: dict[str, object] = {}
+        enc_all: list[str] = []
+        enc_user: list[str] = []
+        dec: list[str] = []
+        dec_checked: list[str] = []
+        # range-checked signals: the spec's (every signal but the E2E header), with its bounds
+        user = {x.name: x for x in spec.signals} if spec is not None else {}
+        for i, s in enumerate(message.signals):
+            conv = s.conversion
+            inner = getattr(conv, "_conversion", conv)  # named-choice signals wrap a plain conversion
+            ns[f"n{i}"] = s.name
+            if s.name in user:
+                ns[f"lo{i}"], ns[f"hi{i}"] = user[s.name].minimum, user[s.name].maximum
+            ns[f"sc{i}"], ns[f"of{i}"] = getattr(inner, "scale", 1), getattr(inner, "offset", 0)
+            ns[f"r{i}"], ns[f"p{i}"] = conv.numeric_scaled_to_raw, conv.raw_to_scaled
+            mask, start = (1 << s.length) - 1, s.start
+            kind = type(inner).__name__ if not inner.is_float else "float"
+            if kind == "LinearConversion":
+                to_raw = f"round((v - of{i}) / sc{i})"
+                to_phys = f"raw * sc{i} + of{i}"
+            elif kind == "IdentityConversion":
+                to_raw, to_phys = "round(v)", "raw"
+            else:
+                to_raw, to_phys = f"int(r{i}(v))", f"p{i}(raw, False)"
+            pack = f"    word |= ({to_raw} & {mask}) << {start}"
+            enc_all += [f"    v = values[n{i}]", pack]
+            if s.name in user:
+                enc_user += [f"    v = values[n{i}]", f"    if not (lo{i} <= v <= hi{i}):", "        return None", pack]
+            elif s.name == COUNTER_SIGNAL:
+                enc_user += ["    v = counter", pack]
+            else:  # the checksum: 0 before protection
+                enc_user += ["    v = 0", pack]
+            dec.append(f"    raw = (word >> {start}) & {mask}")
+            if s.is_signed:
+                dec.append(f"    if raw & {1 << (s.length - 1)}:")
+                dec.append(f"        raw -= {mask + 1}")
+            dec.append(f"    out[n{i}] = {to_phys}")
+            dec_checked.extend(dec[-(3 if s.is_signed else 1) - 1:])
+            if s.name in user:
+                dec_checked += [f"    if not (lo{i} <= out[n{i}] <= hi{i}):", "        return None"]
+        src = ["def encode(values):", "    word = 0", *enc_all, f"    return bytearray(word.to_bytes({self.length}, 'little'))",
+               "def encode_checked(values, counter):", "    word = 0", *enc_user,
+               f"    return bytearray(word.to_bytes({self.length}, 'little'))",
+               "def decode(data):", "    word = int.from_bytes(data, 'little')", "    out = {}", *dec, "    return out",
+               "def decode_checked(data):", "    word = int.from_bytes(data, 'little')", "    out = {}", *dec_checked,
+               "    return out"]
+        exec(compile("\n".join(src), f"<hevcan layout {message.name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
+        #: ``encode(values)`` with every signal (E2E fields included), no range check.
+        self.encode: Callable[[Mapping[str, float]], bytearray] = ns["encode"]  # type: ignore[assignment]
+        #: ``encode_checked(values, counter)``: user signals range-checked (None if one is out of
+        #: range or NaN), the alive counter from ``counter``, the checksum 0.
+        self.encode_checked: Callable[[Mapping[str, float], int], bytearray | None] = ns["encode_checked"]  # type: ignore[assignment]
+        self.decode: Callable[[bytes], dict[str, float]] = ns["decode"]  # type: ignore[assignment]
+        #: ``decode`` that returns None when a range-checked signal is outside its DBC range.
+        self.decode_checked: Callable[[bytes], dict[str, float] | None] = ns["decode_checked"]  # type: ignore[assignment]
 
     @staticmethod
     def supports(message: Message) -> bool:
@@ -101,22 +159,6 @@ class _IntelLayout:
             s.byte_order == "little_endian" and not s.is_float and not s.is_multiplexer and s.multiplexer_ids is None
             for s in message.signals
         )
-
-    def encode(self, values: Mapping[str, float]) -> bytearray:
-        word = 0
-        for name, start, mask, _sign, to_raw, _ in self.fields:
-            word |= (int(to_raw(values[name])) & mask) << start
-        return bytearray(word.to_bytes(self.length, "little"))
-
-    def decode(self, data: bytes) -> dict[str, float]:
-        word = int.from_bytes(data, "little")
-        out: dict[str, float] = {}
-        for name, start, mask, sign, _, to_phys in self.fields:
-            raw = (word >> start) & mask
-            if sign and raw & sign:
-                raw -= mask + 1
-            out[name] = to_phys(raw, False)
-        return out
 
 
 def _attribute(message: Message, name: str) -> object | None:
@@ -218,7 +260,7 @@ class CanCodec:
             self._by_name[message.name] = (message, spec)
             self._by_id[message.frame_id] = (message, spec)
             if _IntelLayout.supports(message):
-                self._layouts[message.name] = _IntelLayout(message)
+                self._layouts[message.name] = _IntelLayout(message, spec)
                 self._layouts_by_id[message.frame_id] = self._layouts[message.name]
 
     # ------------------------------------------------------------------ lookup
@@ -253,6 +295,14 @@ class CanCodec:
         """
         message, spec = self._by_name[name]
         expected = spec.signal_names
+        layout = self._layouts.get(name)
+        if layout is not None and values.keys() == expected:
+            data = layout.encode_checked(values, counter % COUNTER_MODULO)
+            if data is not None:
+                if spec.data_id_list is not None:
+                    e2e_p02_protect(data, spec.data_id_list, length=spec.length, increment_counter=False)
+                return bytes(data)
+        # slow path: finds and reports the bad value, or encodes without a fast layout
         if values.keys() != expected:
             given = set(values)
             missing, extra = sorted(expected - given), sorted(given - expected)
@@ -270,7 +320,6 @@ class CanCodec:
         if spec.protected:
             full[CHECKSUM_SIGNAL] = 0
             full[COUNTER_SIGNAL] = counter % COUNTER_MODULO
-        layout = self._layouts.get(name)
         if layout is not None:
             data = layout.encode(full)
         else:
@@ -287,6 +336,17 @@ class CanCodec:
             return layout.decode(data)
         message, _ = self._by_id[frame_id]
         return message.decode(data, decode_choices=False, scaling=True)  # type: ignore[return-value]
+
+    def decode_checked(self, frame_id: int, data: bytes) -> dict[str, float] | None:
+        """:meth:`decode`, or None if a signal (E2E header excluded) is outside its DBC range."""
+        layout = self._layouts_by_id.get(frame_id)
+        if layout is not None and len(data) == layout.length:
+            return layout.decode_checked(data)
+        values = self.decode(frame_id, data)
+        for s in self._by_id[frame_id][1].signals:
+            if not (s.minimum <= values[s.name] <= s.maximum):
+                return None
+        return values
 
     def encode_reference(self, name: str, values: Mapping[str, float]) -> bytes:
         """Plain cantools encoding of the full signal dict (E2E header included), for checks."""

@@ -40,6 +40,10 @@ from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
 class FrameVerdict(Enum):
     """Outcome of checking one received frame."""
 
+    # members are singletons compared by identity: hash them by identity too (C speed; Enum's own
+    # __hash__ is Python code, called several times per received frame)
+    __hash__ = object.__hash__
+
     OK = "OK"
     REPEATED = "REPEATED"  # counter delta 0
     WRONG_SEQUENCE = "WRONGSEQUENCE"  # counter delta > MaxDeltaCounter
@@ -54,6 +58,10 @@ class FrameVerdict(Enum):
 class E2EProfileStatus(Enum):
     """Profile check status as seen by the state machine (AUTOSAR E2E_P_*)."""
 
+    # members are singletons compared by identity: hash them by identity too (C speed; Enum's own
+    # __hash__ is Python code, called several times per received frame)
+    __hash__ = object.__hash__
+
     OK = "OK"
     REPEATED = "REPEATED"
     WRONGSEQUENCE = "WRONGSEQUENCE"
@@ -63,6 +71,10 @@ class E2EProfileStatus(Enum):
 
 class SmState(Enum):
     """AUTOSAR E2E_SM state of one message."""
+
+    # members are singletons compared by identity: hash them by identity too (C speed; Enum's own
+    # __hash__ is Python code, called several times per received frame)
+    __hash__ = object.__hash__
 
     NODATA = "NODATA"
     INIT = "INIT"
@@ -100,21 +112,34 @@ class E2EStateMachine:
     def __init__(self, config: E2ESmConfig) -> None:
         self.config = config
         self.state = SmState.NODATA
-        self._window: deque[E2EProfileStatus] = deque(maxlen=config.window_size)
+        self._window: deque[E2EProfileStatus] = deque()
+        self._ok = 0  # OK / ERROR statuses in the window (kept with it, not recounted per frame)
+        self._err = 0
 
     def reset(self) -> None:
         self.state = SmState.NODATA
         self._window.clear()
+        self._ok = self._err = 0
 
     def check(self, status: E2EProfileStatus) -> SmState:
         c = self.config
         if self.state is SmState.NODATA:
-            if status in (E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA):
+            if status is E2EProfileStatus.ERROR or status is E2EProfileStatus.NONEWDATA:
                 return self.state
             self.state = SmState.INIT
-        self._window.append(status)
-        ok = sum(1 for s in self._window if s is E2EProfileStatus.OK)
-        err = sum(1 for s in self._window if s is E2EProfileStatus.ERROR)
+        window = self._window
+        if len(window) == c.window_size:
+            old = window.popleft()
+            if old is E2EProfileStatus.OK:
+                self._ok -= 1
+            elif old is E2EProfileStatus.ERROR:
+                self._err -= 1
+        window.append(status)
+        if status is E2EProfileStatus.OK:
+            self._ok += 1
+        elif status is E2EProfileStatus.ERROR:
+            self._err += 1
+        ok, err = self._ok, self._err
         if self.state is SmState.INIT:
             if err <= c.max_err_init and ok >= c.min_ok_init:
                 self.state = SmState.VALID
@@ -325,14 +350,12 @@ class RxSupervisor:
                 if delta > self.config.max_delta_counter:
                     sequence = FrameVerdict.WRONG_SEQUENCE
         try:
-            values = self.codec.decode(spec.frame_id, data)
+            values = self.codec.decode_checked(spec.frame_id, data)
         except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
+            values = None
+        if values is None:  # undecodable or a signal outside its DBC range
+            # the sequence verdict wins for the E2E_SM; either way not good
             return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
-        for s in spec.signals:
-            v = values[s.name]
-            if not (s.minimum <= v <= s.maximum):
-                # the sequence verdict wins for the E2E_SM (as before); either way not good
-                return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
         if sequence is FrameVerdict.WRONG_SEQUENCE:
             return FrameVerdict.WRONG_SEQUENCE, None, True
         return FrameVerdict.OK, values, True

@@ -60,6 +60,7 @@ __all__ = [
     "Plant",
     "rhs",
     "TRUTH_FIELDS",
+    "TRACE_TRUTH_FIELDS",
     "SYNC_NEUTRAL",
     "SYNC_PRESYNC",
     "SYNC_SYNC",
@@ -328,6 +329,14 @@ class _Synchro:
 
 
 TRUTH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(PlantTruth))
+#: The fields :meth:`Plant.trace_values` returns, in its order.
+TRACE_TRUTH_FIELDS: tuple[str, ...] = (
+    "time_s", "engine_speed_rad_s", "input_shaft1_speed_rad_s", "input_shaft2_speed_rad_s", "wheel_speed_rad_s",
+    "vehicle_speed_m_s", "vehicle_accel_m_s2", "engine_torque_nm", "motor_torque_nm", "clutch1_torque_nm",
+    "clutch2_torque_nm", "clutch1_position_mm", "clutch2_position_mm", "clutch1_locked", "clutch2_locked",
+    "slip1_rad_s", "slip2_rad_s", "output_torque_nm", "clutch_energy_j", "clutch1_temp_c", "clutch2_temp_c",
+    "shaft1_gear", "shaft2_gear",
+)
 
 
 class Plant:
@@ -935,6 +944,22 @@ class Plant:
             0.5 * (j[0] * w[0] * w[0] + j[1] * w[1] * w[1] + j[2] * w[2] * w[2] + j[3] * w[3] * w[3]
                    + self._jv * ww * ww),
             0.5 * self._k * th * th, self._damp, self._road, self._sync_heat,
+        )
+
+    def trace_values(self) -> tuple:
+        """The :data:`TRACE_TRUTH_FIELDS` of :meth:`truth_values`, in that order (cheaper still:
+        what a 1 ms trace row needs, without the energy balance terms)."""
+        w = self._w
+        s1, s2 = self._syn
+        heat = self._heat
+        return (
+            self._t, w[0], w[1], w[2], self._ww, self._ww * self._rw, self._accel,
+            self._engine.torque_nm, self._motor.torque_nm, self._tc[0], self._tc[1],
+            self._clutch[0].position_mm, self._clutch[1].position_mm,
+            self._locked[0], self._locked[1], w[0] - w[1], w[0] - w[2], self._t_o,
+            heat[0] + heat[1], self._temp[0], self._temp[1],
+            s1.gear if s1.state in _REPORTED else 0,
+            s2.gear if s2.state in _REPORTED else 0,
         )
 
     def truth(self) -> PlantTruth:

@@ -157,12 +157,12 @@ class TraceRecorder(Observer):
     """
 
     def __init__(self) -> None:
-        from plant_emulator.driveline import TRUTH_FIELDS
+        from plant_emulator.driveline import TRACE_TRUTH_FIELDS
         from plant_emulator.service import TRACE_COLUMNS
 
         self.plant_columns = tuple(TRACE_COLUMNS)
         self.columns = trace_columns(self.plant_columns)
-        self._fields = {f: i for i, f in enumerate(TRUTH_FIELDS)}
+        self._fields = {f: i for i, f in enumerate(TRACE_TRUTH_FIELDS)}
         self._steps: list[tuple] = []
         self._tcu: tuple | None = None
 
@@ -174,7 +174,7 @@ class TraceRecorder(Observer):
     def on_step(self, engine: Lockstep, k: int, t_s: float) -> None:
         emu = engine.emulator
         plant = emu.plant
-        tv = plant.truth_values() if hasattr(plant, "truth_values") else _truth_tuple(plant.truth(), self._fields)
+        tv = plant.trace_values() if hasattr(plant, "trace_values") else _truth_tuple(plant.truth(), self._fields)
         self._steps.append((tv, emu.last_commands, emu.hcu.output, emu.mcu.guard.fallback, emu.cas.guard.fallback,
                             emu.tss.guard.fallback, self._tcu))
 

@@ -103,3 +103,25 @@ def test_fast_layout_is_byte_identical_to_cantools(codec: CanCodec) -> None:
                 framed = codec.encode(spec.name, payload, counter=3)
                 expected = bytearray(codec.encode_reference(spec.name, dict(payload, CHECKSUM=0, COUNTER=3)))
                 assert framed[1:] == bytes(expected[1:])
+
+
+def test_decode_checked_is_decode_plus_the_dbc_range_check(codec: CanCodec) -> None:
+    """The generated unpacker with the range check inlined: None exactly when a signal outside the
+    E2E header is outside its DBC range, else the same values as ``decode``."""
+    import random
+
+    rng = random.Random(11)
+    seen_none = seen_ok = 0
+    for spec in codec.specs:
+        for _ in range(300):
+            data = rng.randbytes(spec.length)
+            values = codec.decode(spec.frame_id, data)
+            in_range = all(s.minimum <= values[s.name] <= s.maximum for s in spec.signals)
+            got = codec.decode_checked(spec.frame_id, data)
+            if in_range:
+                assert got == values, spec.name
+                seen_ok += 1
+            else:
+                assert got is None, spec.name
+                seen_none += 1
+    assert seen_ok > 100 and seen_none > 100

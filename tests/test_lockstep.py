@@ -117,3 +117,14 @@ def test_run_case_accepts_a_loaded_scenario_and_rejects_overrides_with_it() -> N
     assert res.trace.n_rows == 200 and res.sim_time_s == pytest.approx(0.2)
     with pytest.raises(ValueError, match="overrides"):
         L.run_case(sc, overrides=("seed=3",))
+
+
+def test_plant_trace_values_are_the_truth_values_the_trace_needs() -> None:
+    from plant_emulator.driveline import TRACE_TRUTH_FIELDS, TRUTH_FIELDS
+    from plant_emulator.emulator import Emulator
+
+    emu = Emulator(L.load_scenario("upshift_1_2"))
+    for k in range(1200):
+        emu.step(k / 1000)
+        full = emu.plant.truth_values()
+        assert emu.plant.trace_values() == tuple(full[TRUTH_FIELDS.index(f)] for f in TRACE_TRUTH_FIELDS)

@@ -451,6 +451,7 @@ def test_undecodable_wrong_sequence_frame_is_not_good(codec, sup, make_frame, mo
         raise ValueError("undecodable")
 
     monkeypatch.setattr(codec, "decode", boom)
+    monkeypatch.setattr(codec, "decode_checked", boom)  # the supervisor decodes and range-checks in one call
     assert sup.on_message(jumped, 0.03) is FrameVerdict.WRONG_SEQUENCE
     assert sup.on_message(make_frame(name), 0.04) is FrameVerdict.RANGE_ERROR
     monkeypatch.undo()
