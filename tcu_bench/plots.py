@@ -27,6 +27,9 @@ from . import kpis as K  # noqa: E402
 
 # deterministic PNG metadata (no matplotlib version / date churn)
 _PNG_META = {"Software": None}
+#: Figure margins (fractions of the figure), fixed instead of computed per figure.
+_MARGINS_SHIFT = {"left": 0.07, "right": 0.985, "bottom": 0.055, "top": 0.93, "hspace": 0.28, "wspace": 0.18}
+_MARGINS_COMPARE = {"left": 0.07, "right": 0.985, "bottom": 0.045, "top": 0.94, "hspace": 0.3, "wspace": 0.2}
 
 
 def _arr(trace: Mapping[str, Any], name: str) -> np.ndarray | None:
@@ -127,10 +130,13 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     f.set_ylabel("jerk [m/s³]")
     f.set_title("(f) vehicle jerk")
 
-    for ax in axes.flat:
+    # fixed legend places (loc="best" searches every line of ~10⁴ points for each axes): where the
+    # curves of a shift usually leave room
+    places = ("center right", "lower right", "lower right", "upper right", "upper right", "upper right")
+    for ax, place in zip(axes.flat, places):
         _phase_marks(ax, {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]})
         ax.grid(True, lw=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc=place)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if kpis:
@@ -141,7 +147,7 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
         title = f"{title}   {info}" if title else info
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS_SHIFT)  # fixed margins: tight_layout measures every text twice
     fig.savefig(path, dpi=100, metadata=_PNG_META)
     plt.close(fig)
 
@@ -213,6 +219,6 @@ def plot_compare(
             ax.set_xlim(lo_all, hi_all)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    fig.subplots_adjust(**_MARGINS_COMPARE)
     fig.savefig(path, dpi=100, metadata=_PNG_META)
     plt.close(fig)
