@@ -61,17 +61,17 @@ class Exchange(Protocol):
 
 
 class _Port:
-    __slots__ = ("_exchange", "_queue", "name")
+    __slots__ = ("_exchange", "_peers", "_queue", "name")
 
     def __init__(self, name: str, exchange: FrameExchange) -> None:
         self.name = name
         self._exchange = exchange
         self._queue: list[can.Message] = []
+        self._peers: tuple[_Port, ...] = ()  # every other port (kept by the exchange)
 
     def send(self, msg: can.Message) -> None:
-        for port in self._exchange._ports:
-            if port is not self:
-                port._queue.append(msg)
+        for port in self._peers:
+            port._queue.append(msg)
         for listener in self._exchange._listeners:
             listener.on_message_received(msg)
 
@@ -97,6 +97,8 @@ class FrameExchange:
             raise ValueError(f"port {name!r} exists already")
         p = _Port(name, self)
         self._ports.append(p)
+        for q in self._ports:
+            q._peers = tuple(x for x in self._ports if x is not q)
         return p
 
     def add_listener(self, listener: MessageListener) -> None:

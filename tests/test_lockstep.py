@@ -128,3 +128,22 @@ def test_plant_trace_values_are_the_truth_values_the_trace_needs() -> None:
         emu.step(k / 1000)
         full = emu.plant.truth_values()
         assert emu.plant.trace_values() == tuple(full[TRUTH_FIELDS.index(f)] for f in TRACE_TRUTH_FIELDS)
+
+
+def test_simulate_command_transports_write_byte_identical_logs(tmp_path) -> None:
+    """``tcu-bench simulate --transport inprocess|virtual``: the same can.blf, trace.csv and KPIs."""
+    import contextlib
+    import io
+    import json
+
+    from tcu_bench import cli
+
+    for transport in ("inprocess", "virtual"):
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert cli.main(["simulate", "--transport", transport, "--out", str(tmp_path / transport)]) == 0
+    a, b = tmp_path / "inprocess", tmp_path / "virtual"
+    assert (a / "can.blf").read_bytes() == (b / "can.blf").read_bytes()
+    assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
+    ka, kb = (json.loads((d / "kpis.json").read_text()) for d in (a, b))
+    timing = {"wall_time_s", "tcu_step_p99_ms", "tcu_step_max_ms"}
+    assert {k: v for k, v in ka.items() if k not in timing} == {k: v for k, v in kb.items() if k not in timing}
