@@ -30,11 +30,12 @@ and after 2 errors in 5, and VALID again after 5 clean frames (DESIGN §4.1).
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Iterable, Mapping
 
 from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
+from hevcan.fastinit import fast_init
 
 
 class FrameVerdict(Enum):
@@ -175,6 +176,7 @@ class MessageRxState:
     invalid_events: int = 0
 
 
+@fast_init
 @dataclass(frozen=True)
 class MessageStatus:
     """Immutable snapshot of one RX message for the consumer."""
@@ -317,7 +319,7 @@ class RxSupervisor:
         self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
         return verdict
 
-    def on_message(self, msg: "object", t_s: float) -> FrameVerdict:
+    def on_message(self, msg: object, t_s: float) -> FrameVerdict:
         """Convenience wrapper for a ``can.Message``."""
         return self.on_frame(
             msg.arbitration_id,  # type: ignore[attr-defined]

@@ -14,6 +14,8 @@ import functools
 import math
 from dataclasses import dataclass, field
 
+from hevcan.fastinit import fast_init
+
 
 class ShiftPhase(enum.IntEnum):
     """Shift sequencer state (DBC ``TCU_Status.ShiftPhase``)."""
@@ -45,6 +47,7 @@ class ControllerMode(enum.IntEnum):
         return self.name.lower()
 
 
+@fast_init
 @dataclass(frozen=True)
 class InputValidity:
     """Validity of one input message (all its signals share it) at the snapshot time.
@@ -81,6 +84,7 @@ INVALID = InputValidity()
 VALID = InputValidity(valid=True, ever_valid=True, stale_s=0.0, e2e_fault=False)
 
 
+@fast_init
 @dataclass(frozen=True)
 class TcuInputs:
     """Snapshot of everything the TCU reads from the bus, in SI units (one per 10 ms cycle).
@@ -168,6 +172,7 @@ class TcuInputs:
         return self.clutch1_position_mm if clutch == 1 else self.clutch2_position_mm
 
 
+@fast_init
 @dataclass(frozen=True)
 class FaultFlags:
     """One-bit faults of ``TCU_Status`` (DESIGN §4.2)."""
@@ -182,6 +187,7 @@ class FaultFlags:
     timing: bool = False
 
 
+@fast_init
 @dataclass(frozen=True)
 class TcuOutputs:
     """Everything the TCU writes in one cycle (commands, status, debug), SI units / mm."""

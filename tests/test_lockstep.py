@@ -147,3 +147,29 @@ def test_simulate_command_transports_write_byte_identical_logs(tmp_path) -> None
     ka, kb = (json.loads((d / "kpis.json").read_text()) for d in (a, b))
     timing = {"wall_time_s", "tcu_step_p99_ms", "tcu_step_max_ms"}
     assert {k: v for k, v in ka.items() if k not in timing} == {k: v for k, v in kb.items() if k not in timing}
+
+
+def test_fast_init_keeps_the_dataclass_contract() -> None:
+    """Frozen snapshots built with hevcan.fastinit: same defaults, fresh default factories,
+    still frozen, equal and hashable like the dataclass, ``replace`` works."""
+    import dataclasses
+
+    from hevcan.fastinit import fast_init
+    from tcu_service.types import FaultFlags, TcuOutputs
+
+    a, b = TcuOutputs(), TcuOutputs(current_gear=2)
+    assert a.faults == FaultFlags() and a.faults is not TcuOutputs().faults
+    assert dataclasses.replace(a, current_gear=2) == b and hash(dataclasses.replace(a, current_gear=2)) == hash(b)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.current_gear = 3  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        TcuOutputs(no_such_field=1)  # type: ignore[call-arg]
+
+    @dataclasses.dataclass(frozen=True)
+    class WithPost:
+        x: int = 0
+
+        def __post_init__(self) -> None: ...
+
+    with pytest.raises(TypeError, match="__post_init__"):
+        fast_init(WithPost)
