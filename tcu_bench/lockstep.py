@@ -165,6 +165,7 @@ class TraceRecorder(Observer):
         self._fields = {f: i for i, f in enumerate(TRACE_TRUTH_FIELDS)}
         self._steps: list[tuple] = []
         self._tcu: tuple | None = None
+        self._bound: tuple | None = None
 
     def on_tcu_cycle(self, engine: Lockstep, t_s: float, sent: Sequence[can.Message]) -> None:
         out = engine.tcu.last_outputs
@@ -172,11 +173,20 @@ class TraceRecorder(Observer):
             self._tcu = tcu_values(out)
 
     def on_step(self, engine: Lockstep, k: int, t_s: float) -> None:
-        emu = engine.emulator
+        bound = self._bound
+        if bound is None or bound[0] is not engine.emulator:
+            bound = self._bind(engine.emulator)
+        emu, values, hcu, mcu, cas, tss = bound
+        self._steps.append((values(), emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback,
+                            self._tcu))
+
+    def _bind(self, emu) -> tuple:
+        """The emulator's parts read every millisecond (looked up once per run)."""
         plant = emu.plant
-        tv = plant.trace_values() if hasattr(plant, "trace_values") else _truth_tuple(plant.truth(), self._fields)
-        self._steps.append((tv, emu.last_commands, emu.hcu.output, emu.mcu.guard.fallback, emu.cas.guard.fallback,
-                            emu.tss.guard.fallback, self._tcu))
+        values = plant.trace_values if hasattr(plant, "trace_values") else (
+            lambda: _truth_tuple(plant.truth(), self._fields))
+        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard)
+        return self._bound
 
     def trace(self) -> Trace:
         from plant_emulator.emulator import transmitting_gear_of
