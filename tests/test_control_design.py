@@ -39,7 +39,7 @@ def test_model_matches_design_section_2_2():
     np.testing.assert_allclose(m.A, A)
     np.testing.assert_allclose(m.B, B)
     np.testing.assert_allclose(m.E, E)
-    # shaft mode ≈ 75 rad/s while slipping (DESIGN §2.3)
+    # shaft mode ≈ 75 rad/s while slipping (docs/DESIGN.md §2.3)
     wn = np.sqrt(k * s)
     assert 70 < wn < 80
 
@@ -116,7 +116,7 @@ def test_crossovers(d12):
     cr = crossover_frequencies(d12)
     assert 12.0 < cr["slip"] < 30.0
     assert 4.0 < cr["torque"] < 15.0
-    # the W1 torque-loop target (17.5 rad/s) is chosen so the realised crossover is the seed's
+    # the W1 torque-loop target (17.5 rad/s) is chosen so the realised crossover is the paper's
     # 10 rad/s (W1 at 10 rad/s realised only 6 rad/s); 2→3 the same
     assert cr["torque"] == pytest.approx(10.0, abs=0.5)
     cr23 = crossover_frequencies(design_inertia_controller(NOMINAL, 2, 3))
