@@ -75,8 +75,8 @@ def summarize(spec: CampaignSpec, rows: Sequence[dict[str, Any]], execution: dic
         if lim.equals is not None:  # a pass/fail criterion: only the cases that fail it
             cand = [r for r in cand if not r.get(f"pass.{lim.kpi}")]
         cand.sort(key=lambda r: (-lim.badness(r.get(lim.kpi)), r["case_id"]))
-        if not cand:
-            continue
+        if not cand or len({repr(r.get(lim.kpi)) for r in cand}) == 1 and all(r.get(f"pass.{lim.kpi}") for r in cand):
+            continue  # nothing fails and every case has the same value: no worst case to show
         worst[lim.kpi] = [{"case_id": r["case_id"], "value": r.get(lim.kpi), "pass": bool(r.get(f"pass.{lim.kpi}")),
                            "reproduce": r["reproduce"]} for r in cand[:WORST_PER_KPI]]
     return {
@@ -162,11 +162,29 @@ def _limit_lines(ax, lim: Limit, vertical: bool) -> None:
             (ax.axvline if vertical else ax.axhline)(v, color="k", ls="--", lw=1.2)
 
 
+def _edges_on_limit(lo: float, hi: float, lim: Limit, n: int = 30):
+    """About ``n`` equal bins over [lo, hi] with a limit value on a bin edge (no bin mixes
+    passing and failing cases)."""
+    if not hi > lo:
+        return 10
+    w = (hi - lo) / n
+    anchor = lim.min if lim.min is not None else lim.max
+    if anchor is None:
+        return np.linspace(lo, hi, n + 1)
+    k0 = math.floor((lo - anchor) / w)
+    k1 = math.ceil((hi - anchor) / w)
+    return anchor + w * np.arange(k0, k1 + 1)
+
+
 def fig_histograms(spec: CampaignSpec, rows) -> bytes | None:
     import matplotlib.pyplot as plt
 
-    lims = [lim for lim in spec.limits if lim.equals is None]
-    bools = [lim for lim in spec.limits if lim.equals is not None]
+    def criterion(lim: Limit) -> bool:  # pass/fail flags and counters with (almost) one value
+        vals = {r.get(lim.kpi) for r in rows if _num(r.get(lim.kpi))}
+        return lim.equals is not None or len(vals) <= 2
+
+    lims = [lim for lim in spec.limits if not criterion(lim)]
+    bools = [lim for lim in spec.limits if criterion(lim)]
     panels = lims + ([None] if bools else [])
     if not panels:
         return None
@@ -192,7 +210,7 @@ def fig_histograms(spec: CampaignSpec, rows) -> bytes | None:
         if len(vals):
             lo = min(vals.min(), lim.min if lim.min is not None else vals.min())
             hi = max(vals.max(), lim.max if lim.max is not None else vals.max())
-            bins = np.linspace(lo, hi, 31) if hi > lo else 10
+            bins = _edges_on_limit(lo, hi, lim)
             ok = np.array([lim.passes(v) for v in vals])
             ax.hist([vals[ok], vals[~ok]], bins=bins, stacked=True, color=[PASS_COLOR, FAIL_COLOR],
                     label=["pass", "fail"])
