@@ -1,0 +1,156 @@
+"""Diagnostics vs the 10 ms tick: tick lateness idle and with a tester sending back to back.
+
+One process, python-can ``virtual`` bus: ``run_service`` (the ``tcu-service run`` shell) with a
+:class:`tcu_service.diag.hook.DiagHook`, the kinematic test car (``tests/tcu_helpers.CarOnBus``)
+sending the six input frames every 10 ms, and a udsoncan tester in a thread
+(``tcu_diag.client.DiagClient``) that, while active, sends requests back to back with no pause:
+ReadDataByIdentifier of all identification DIDs (multi-frame response), ReadDTCInformation 0x0A
+(every DTC: multi-frame), 0x19 0x02, TesterPresent. Phases alternate idle / tester
+(``--phase-s`` each, ``--rounds`` pairs) so a drifting machine load hits both alike; the TCU's
+own tick lateness (:class:`tcu_service.ticker.LatenessStats`) is collected per phase.
+
+The tester shares the process (GIL) with the TCU here: a worst case compared with a tester on
+another machine or process, where only the bus traffic and the server's work remain.
+
+Usage::
+
+    python benchmarks/bench_diag.py [--phase-s 10] [--rounds 2] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import io
+import json
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import can
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+
+from hevcan.codec import CanCodec  # noqa: E402
+from hevcan.diag import ids  # noqa: E402
+from tcu_diag.client import DiagClient  # noqa: E402
+from tcu_service.diag.hook import DiagHook  # noqa: E402
+from tcu_service.node import TcuNode  # noqa: E402
+from tcu_service.service import ServiceStats, run_service  # noqa: E402
+from tcu_service.ticker import LatenessStats  # noqa: E402
+from tcu_helpers import CarOnBus  # noqa: E402
+
+
+def tester(channel: str, active: threading.Event, done: threading.Event, counts: dict) -> None:
+    bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        with DiagClient(bus, timeout_s=1.0) as c:
+            while not done.is_set():
+                if not active.wait(0.05):
+                    continue
+                try:
+                    c.read_data_by_identifier(list(ids.IDENTIFICATION_DIDS))
+                    c.get_supported_dtc()
+                    c.get_dtc_by_status_mask(0x2F)
+                    c.tester_present()
+                    counts["requests"] += 4
+                except Exception:  # noqa: BLE001 - a late answer on a loaded machine: count, go on
+                    counts["errors"] += 1
+    finally:
+        bus.shutdown()
+
+
+async def main(args: argparse.Namespace) -> dict:
+    channel = "bench-diag"
+    codec = CanCodec()
+    store = Path(tempfile.mkdtemp()) / "dtc.json"
+    node = TcuNode(diag=DiagHook(store, log=io.StringIO()))
+    stats = ServiceStats()
+    stop = asyncio.Event()
+    ready = asyncio.Event()
+    tcu_bus = can.Bus(interface="virtual", channel=channel)
+    car_bus = can.Bus(interface="virtual", channel=channel)
+    car = CarOnBus(car_bus, codec)
+    svc = asyncio.create_task(run_service(None, None, bus=tcu_bus, node=node, stop_event=stop, stats=stats,
+                                          install_signal_handlers=False, ready=ready.set, out=io.StringIO()))
+    await asyncio.wait_for(ready.wait(), 30)
+    car_task = asyncio.create_task(car.run(phase_s=0.005))
+    active, done = threading.Event(), threading.Event()
+    counts = {"requests": 0, "errors": 0}
+    # the TCU's own diagnostic work: per request (ISO-TP reassembly → UDS → response frames) and
+    # per cycle (fault tests, memory, store hand-over), timed where it runs (the loop thread)
+    hook = node.diag
+    work = {"request": [], "cycle": []}
+    on_request, on_cycle = hook._on_request, hook.on_cycle
+
+    def timed_request(payload, functional):
+        t = time.perf_counter()
+        on_request(payload, functional)
+        work["request"].append(time.perf_counter() - t)
+
+    def timed_cycle(*a):
+        t = time.perf_counter()
+        r = on_cycle(*a)
+        work["cycle"].append(time.perf_counter() - t)
+        return r
+
+    hook._on_request = timed_request
+    hook.on_cycle = timed_cycle
+    if hook.transport is not None:
+        hook.transport.on_request = timed_request
+    th = threading.Thread(target=tester, args=(channel, active, done, counts), daemon=True)
+    th.start()
+    await asyncio.sleep(2.0)  # start-up settles
+    phases: dict[str, list[LatenessStats]] = {"idle": [], "tester": []}
+    requests = 0
+    overruns = {"idle": 0, "tester": 0}
+    try:
+        for _ in range(args.rounds):
+            for name in ("idle", "tester"):
+                (active.set if name == "tester" else active.clear)()
+                await asyncio.sleep(0.2)  # the tester's last request of the previous phase ends
+                stats.lateness = LatenessStats()
+                r0, o0 = counts["requests"], stats.overruns
+                await asyncio.sleep(args.phase_s)
+                phases[name].append(stats.lateness)
+                overruns[name] += stats.overruns - o0
+                if name == "tester":
+                    requests += counts["requests"] - r0
+    finally:
+        done.set()
+        active.clear()
+        th.join(10)
+        stop.set()
+        await asyncio.wait_for(svc, 10)
+        car.stop()
+        await asyncio.wait_for(car_task, 5)
+        car_bus.shutdown()
+
+    result = {"phase_s": args.phase_s, "rounds": args.rounds,
+              "requests_per_s": requests / (args.phase_s * args.rounds),
+              "responses_sent": node.diag.responses_sent, "tester_errors": counts["errors"],
+              "overruns": overruns}
+    for key, xs in work.items():
+        xs = sorted(xs)
+        if xs:
+            result[f"{key}_work_us"] = {"n": len(xs), "p50": xs[len(xs) // 2] * 1e6,
+                                        "p99": xs[int(0.99 * (len(xs) - 1))] * 1e6, "max": xs[-1] * 1e6}
+    for name, parts in phases.items():
+        result[name] = [p.summary() for p in parts]
+    return result
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--phase-s", type=float, default=10.0)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--json", metavar="FILE")
+    a = ap.parse_args()
+    res = asyncio.run(main(a))
+    text = json.dumps(res, indent=2)
+    print(text)
+    if a.json:
+        Path(a.json).write_text(text)
