@@ -440,6 +440,7 @@ def test_supervision_corner_cases(codec, monkeypatch) -> None:
         raise ValueError("undecodable")
 
     monkeypatch.setattr(codec, "decode", boom)
+    monkeypatch.setattr(codec, "decode_checked", boom)  # the supervisor decodes and range-checks in one call
     assert sup.on_message(tx.frame("EMS_Engine", vals), 0.01) is FrameVerdict.RANGE_ERROR
     monkeypatch.undo()
     assert sup.frame_counts("EMS_Engine")[FrameVerdict.RANGE_ERROR] == 1
