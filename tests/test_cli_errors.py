@@ -70,7 +70,7 @@ def test_bad_input_is_one_line_and_its_exit_code(prog, argv, code, words, capsys
 
 
 def test_design_paths_are_checked_before_the_design_work(monkeypatch, capsys) -> None:
-    import tcu_service.design_report as report
+    import tcu_design.report as report
 
     def never(*a, **k):  # the seconds of synthesis must not start for a path that cannot be written
         raise AssertionError("design started before the output paths were checked")
