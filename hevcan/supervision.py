@@ -11,6 +11,9 @@ Per frame (``on_frame``):
   is ignored with verdict ``WRONG_FORMAT`` and counted (``RxCounters.format_errors``), so it never
   reaches the E2E state machine (an FD copy of a sensor frame would otherwise look REPEATED);
 * unknown IDs are ignored and counted;
+* the node's diagnostic request IDs (``diagnostic_ids``: raw ISO-TP, no E2E) are known:
+  ``DIAGNOSTIC``, handed to the node's diagnostic server, never checked here; the diagnostic
+  response ID is one of the node's own TX IDs like any other (another sender = intrusion);
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
   frame we sent recently (``udp_multicast`` loops our own datagrams back, docs/DESIGN.md §5);
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
@@ -35,15 +38,20 @@ and after 2 errors in 5, and VALID again after 5 clean frames (docs/DESIGN.md §
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Iterable, Mapping
 
 from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
+from hevcan.fastinit import fast_init
 
 
 class FrameVerdict(Enum):
     """Outcome of checking one received frame."""
+
+    # members are singletons compared by identity: hash them by identity too (C speed; Enum's own
+    # __hash__ is Python code, called several times per received frame)
+    __hash__ = object.__hash__
 
     OK = "OK"
     REPEATED = "REPEATED"  # counter delta 0
@@ -55,10 +63,15 @@ class FrameVerdict(Enum):
     WRONG_FORMAT = "WRONG_FORMAT"  # FD/extended/remote/error frame: not the DBC message of its ID
     INTRUSION = "INTRUSION"  # one of our own TX IDs, sent by someone else
     ECHO = "ECHO"  # our own frame looped back by the bus (udp_multicast)
+    DIAGNOSTIC = "DIAGNOSTIC"  # a diagnostic request ID (raw ISO-TP frame for the UDS server)
 
 
 class E2EProfileStatus(Enum):
     """Profile check status as seen by the state machine (AUTOSAR E2E_P_*)."""
+
+    # members are singletons compared by identity: hash them by identity too (C speed; Enum's own
+    # __hash__ is Python code, called several times per received frame)
+    __hash__ = object.__hash__
 
     OK = "OK"
     REPEATED = "REPEATED"
@@ -69,6 +82,10 @@ class E2EProfileStatus(Enum):
 
 class SmState(Enum):
     """AUTOSAR E2E_SM state of one message."""
+
+    # members are singletons compared by identity: hash them by identity too (C speed; Enum's own
+    # __hash__ is Python code, called several times per received frame)
+    __hash__ = object.__hash__
 
     NODATA = "NODATA"
     INIT = "INIT"
@@ -106,21 +123,34 @@ class E2EStateMachine:
     def __init__(self, config: E2ESmConfig) -> None:
         self.config = config
         self.state = SmState.NODATA
-        self._window: deque[E2EProfileStatus] = deque(maxlen=config.window_size)
+        self._window: deque[E2EProfileStatus] = deque()
+        self._ok = 0  # OK / ERROR statuses in the window (kept with it, not recounted per frame)
+        self._err = 0
 
     def reset(self) -> None:
         self.state = SmState.NODATA
         self._window.clear()
+        self._ok = self._err = 0
 
     def check(self, status: E2EProfileStatus) -> SmState:
         c = self.config
         if self.state is SmState.NODATA:
-            if status in (E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA):
+            if status is E2EProfileStatus.ERROR or status is E2EProfileStatus.NONEWDATA:
                 return self.state
             self.state = SmState.INIT
-        self._window.append(status)
-        ok = sum(1 for s in self._window if s is E2EProfileStatus.OK)
-        err = sum(1 for s in self._window if s is E2EProfileStatus.ERROR)
+        window = self._window
+        if len(window) == c.window_size:
+            old = window.popleft()
+            if old is E2EProfileStatus.OK:
+                self._ok -= 1
+            elif old is E2EProfileStatus.ERROR:
+                self._err -= 1
+        window.append(status)
+        if status is E2EProfileStatus.OK:
+            self._ok += 1
+        elif status is E2EProfileStatus.ERROR:
+            self._err += 1
+        ok, err = self._ok, self._err
         if self.state is SmState.INIT:
             if err <= c.max_err_init and ok >= c.min_ok_init:
                 self.state = SmState.VALID
@@ -156,6 +186,7 @@ class MessageRxState:
     invalid_events: int = 0
 
 
+@fast_init
 @dataclass(frozen=True)
 class MessageStatus:
     """Immutable snapshot of one RX message for the consumer."""
@@ -201,6 +232,7 @@ class RxCounters:
     intrusions: int
     format_errors: int  # frames ignored because their format is not the DBC's (WRONG_FORMAT)
     echoes: int
+    diagnostic_frames: int  # frames on the diagnostic request IDs
     timeouts: int  # transitions into INVALID caused by missing frames
     invalid_events: int  # all transitions into INVALID
 
@@ -215,6 +247,9 @@ class RxSupervisor:
     own_tx_ids : frame IDs this node sends; seeing them from the bus is an intrusion.
     config : E2E_SM configuration.
     echo_memory : how many recently sent frames per own ID are remembered as echoes.
+    diagnostic_ids : diagnostic request IDs this node answers (verdict ``DIAGNOSTIC``).
+    echo_memory_by_id : per-ID override of ``echo_memory`` (an ISO-TP response sends up to a
+        block of consecutive frames back to back, all of which may loop back).
     """
 
     def __init__(
@@ -224,6 +259,8 @@ class RxSupervisor:
         own_tx_ids: Iterable[int] = (),
         config: E2ESmConfig | None = None,
         echo_memory: int = 4,
+        diagnostic_ids: Iterable[int] = (),
+        echo_memory_by_id: Mapping[int, int] | None = None,
     ) -> None:
         self.codec = codec
         self.config = config or E2ESmConfig()
@@ -236,7 +273,10 @@ class RxSupervisor:
         by_id = {sp.frame_id: sp for sp in codec.specs}
         self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
-        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
+        sizes = echo_memory_by_id or {}
+        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=sizes.get(i, echo_memory)) for i in self.own_tx_ids}
+        self.diagnostic_ids = frozenset(diagnostic_ids)
+        self._diagnostic = 0
         self._e2e_errors = 0
         self._sequence_errors = 0
         self._unknown = 0
@@ -291,6 +331,9 @@ class RxSupervisor:
             self.last_intrusion_id = frame_id
             return FrameVerdict.INTRUSION
         if rx is None:
+            if frame_id in self.diagnostic_ids:
+                self._diagnostic += 1
+                return FrameVerdict.DIAGNOSTIC
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         verdict, values, good = self._check(rx, bytes(data), dlc)
@@ -311,7 +354,7 @@ class RxSupervisor:
         self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
         return verdict
 
-    def on_message(self, msg: "object", t_s: float) -> FrameVerdict:
+    def on_message(self, msg: object, t_s: float) -> FrameVerdict:
         """Convenience wrapper for a ``can.Message``."""
         return self.on_frame(
             msg.arbitration_id,  # type: ignore[attr-defined]
@@ -352,14 +395,12 @@ class RxSupervisor:
                 if delta > self.config.max_delta_counter:
                     sequence = FrameVerdict.WRONG_SEQUENCE
         try:
-            values = self.codec.decode(spec.frame_id, data)
+            values = self.codec.decode_checked(spec.frame_id, data)
         except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
+            values = None
+        if values is None:  # undecodable or a signal outside its DBC range
+            # the sequence verdict wins for the E2E_SM; either way not good
             return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
-        for s in spec.signals:
-            v = values[s.name]
-            if not (s.minimum <= v <= s.maximum):
-                # the sequence verdict wins for the E2E_SM (as before); either way not good
-                return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
         if sequence is FrameVerdict.WRONG_SEQUENCE:
             return FrameVerdict.WRONG_SEQUENCE, None, True
         return FrameVerdict.OK, values, True
@@ -437,6 +478,7 @@ class RxSupervisor:
             format_errors=self._format_errors,
             intrusions=self._intrusions,
             echoes=self._echo_count,
+            diagnostic_frames=self._diagnostic,
             timeouts=self._timeouts,
             invalid_events=self._invalid_events,
         )

@@ -57,6 +57,7 @@ NOMINAL_VALUES: dict[str, dict[str, float]] = {
         "CurrentGear": 1, "TargetGear": 1, "ShiftPhase": 0, "ControllerMode": 0, "FaultRxTimeout": 0,
         "FaultE2E": 0, "FaultPlausibility": 0, "FaultOverrun": 0, "FaultBus": 0, "FaultActuator": 0,
         "ShiftRefused": 0, "FaultTiming": 0, "CycleOverruns": 0, "E2EErrorCount": 0,
+        "DtcEventCount": 0,
     },
     "TCU_ControlDebug": {"SlipSpeedEstimate": 0.0, "SlipSpeedReference": 0.0,
                          "OutputTorqueEstimate": 0.0, "OutputTorqueReference": 0.0},
@@ -80,3 +81,16 @@ def make_frame(transmitter: E2ETransmitter) -> Callable[..., can.Message]:
         return transmitter.frame(name, v)
 
     return _make
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_state_home(tmp_path_factory):
+    """The TCU's default fault-memory store lives under $XDG_STATE_HOME: keep tests (and the
+    processes they start) out of the user's real state directory."""
+    old = os.environ.get("XDG_STATE_HOME")
+    os.environ["XDG_STATE_HOME"] = str(tmp_path_factory.mktemp("xdg_state"))
+    yield
+    if old is None:
+        os.environ.pop("XDG_STATE_HOME", None)
+    else:
+        os.environ["XDG_STATE_HOME"] = old

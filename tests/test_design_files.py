@@ -66,6 +66,17 @@ def test_shipped_design_files_match_a_fresh_design(regenerated: Path, pair) -> N
             assert shipped.params[key] == v, f"{key}: {hint}"
 
 
+def test_design_all_command_writes_the_same_files(regenerated: Path, tmp_path: Path, capsys) -> None:
+    from tcu_service.cli import main
+
+    assert main(["design", "--all", "--out-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for f, t in gear_pairs():
+        name = design_filename(f, t)
+        assert name in out
+        assert (tmp_path / name).read_bytes() == (regenerated / name).read_bytes()
+
+
 def test_file_round_trip_is_bit_exact(tmp_path: Path) -> None:
     d = build_designs()[2]
     back = read_design(write_design(d, tmp_path))
@@ -195,7 +206,7 @@ def test_tcu_service_run_without_design_files_exits_2_without_traceback(tmp_path
     assert len(lines) == 1 and REGENERATE_COMMAND in lines[0]
 
 
-def test_controller_takes_designs_from_the_given_calibration_only() -> None:
+def test_controller_loads_the_design_of_every_upshift() -> None:
     ctl = TcuController(NOMINAL, "hinf")
     assert sorted(ctl.designs) == [1, 2, 3, 4, 5]
     assert all(d.calibration_sha256 == calibration_hash(NOMINAL) for d in ctl.designs.values())

@@ -117,3 +117,59 @@ def test_run_case_accepts_a_loaded_scenario_and_rejects_overrides_with_it() -> N
     assert res.trace.n_rows == 200 and res.sim_time_s == pytest.approx(0.2)
     with pytest.raises(ValueError, match="overrides"):
         L.run_case(sc, overrides=("seed=3",))
+
+
+def test_plant_trace_values_are_the_truth_values_the_trace_needs() -> None:
+    from plant_emulator.driveline import TRACE_TRUTH_FIELDS, TRUTH_FIELDS
+    from plant_emulator.emulator import Emulator
+
+    emu = Emulator(L.load_scenario("upshift_1_2"))
+    for k in range(1200):
+        emu.step(k / 1000)
+        full = emu.plant.truth_values()
+        assert emu.plant.trace_values() == tuple(full[TRUTH_FIELDS.index(f)] for f in TRACE_TRUTH_FIELDS)
+
+
+def test_simulate_command_transports_write_byte_identical_logs(tmp_path) -> None:
+    """``tcu-bench simulate --transport inprocess|virtual``: the same can.blf, trace.csv and KPIs."""
+    import contextlib
+    import io
+    import json
+
+    from tcu_bench import cli
+
+    for transport in ("inprocess", "virtual"):
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert cli.main(["simulate", "--transport", transport, "--out", str(tmp_path / transport)]) == 0
+    a, b = tmp_path / "inprocess", tmp_path / "virtual"
+    assert (a / "can.blf").read_bytes() == (b / "can.blf").read_bytes()
+    assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
+    ka, kb = (json.loads((d / "kpis.json").read_text()) for d in (a, b))
+    timing = {"wall_time_s", "tcu_step_p99_ms", "tcu_step_max_ms"}
+    assert {k: v for k, v in ka.items() if k not in timing} == {k: v for k, v in kb.items() if k not in timing}
+
+
+def test_fast_init_keeps_the_dataclass_contract() -> None:
+    """Frozen snapshots built with hevcan.fastinit: same defaults, fresh default factories,
+    still frozen, equal and hashable like the dataclass, ``replace`` works."""
+    import dataclasses
+
+    from hevcan.fastinit import fast_init
+    from tcu_service.types import FaultFlags, TcuOutputs
+
+    a, b = TcuOutputs(), TcuOutputs(current_gear=2)
+    assert a.faults == FaultFlags() and a.faults is not TcuOutputs().faults
+    assert dataclasses.replace(a, current_gear=2) == b and hash(dataclasses.replace(a, current_gear=2)) == hash(b)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.current_gear = 3  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        TcuOutputs(no_such_field=1)  # type: ignore[call-arg]
+
+    @dataclasses.dataclass(frozen=True)
+    class WithPost:
+        x: int = 0
+
+        def __post_init__(self) -> None: ...
+
+    with pytest.raises(TypeError, match="__post_init__"):
+        fast_init(WithPost)
