@@ -21,7 +21,7 @@ from hevcan.diag import ids
 from hevcan.diag.transport import IsoTpConfig
 from tcu_diag.client import DiagClient, unlock
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUS = 0, 1, 2, 3  # as in hevcan.cliutil
 PHASES = ("FIXED_GEAR", "PRESELECT", "TORQUE_PHASE", "INERTIA_PHASE", "LOCKUP", "SAFE_STATE")
 
 
@@ -55,8 +55,11 @@ def _dtc(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from hevcan.cliutil import EXIT_CODES_EPILOG
+
     p = argparse.ArgumentParser(prog="tcu-diag", description="Workshop tester for the HEV DCT TCU "
-                                                              "(UDS over ISO-TP, request 0x7E1 → response 0x7E9)")
+                                                              "(UDS over ISO-TP, request 0x7E1 → response 0x7E9)",
+                                epilog=EXIT_CODES_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--interface", help="python-can interface (default: python-can configuration / CAN_INTERFACE)")
     p.add_argument("--channel", help="channel (virtual name, ff11:: multicast group, vcan0, …)")
     p.add_argument("--timeout", type=float, default=0.150, metavar="S",
@@ -211,7 +214,7 @@ def main(argv: list[str] | None = None, out=None) -> int:
         bus = open_bus(args.interface, args.channel)
     except BusOpenError as exc:
         print(f"tcu-diag: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_BUS  # the same code as every program of the project (hevcan.cliutil)
     secret = args.secret.encode("utf-8") if args.secret else ids.DEFAULT_SECRET
     try:
         with DiagClient(bus, config, timeout_s=args.timeout, secret=secret) as client:

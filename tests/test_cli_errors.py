@@ -19,9 +19,11 @@ import pytest
 from hevcan.cliutil import EXIT_BUS, EXIT_INTERRUPTED, EXIT_PIPE, EXIT_USAGE
 from plant_emulator import cli as plant_cli
 from tcu_bench import cli as bench_cli
+from tcu_diag import cli as diag_cli
 from tcu_service import cli as tcu_cli
 
-PROGRAMS = {"tcu-service": tcu_cli.main, "plant-emulator": plant_cli.main, "tcu-bench": bench_cli.main}
+PROGRAMS = {"tcu-service": tcu_cli.main, "plant-emulator": plant_cli.main, "tcu-bench": bench_cli.main,
+            "tcu-diag": diag_cli.main}
 UNWRITABLE = "/proc/no_such_dir"  # a folder not creatable even for root
 UNWRITABLE_FILE_DIR = "/proc"  # a folder no file can be created in, even for root
 
@@ -51,6 +53,7 @@ CASES = [
      ["plant.vehicle_mass_kg", "--list-keys"]),
     ("tcu-bench", ["simulate", "--out", f"{UNWRITABLE}/out"], EXIT_USAGE, ["--out", "pass --out"]),
     ("tcu-bench", ["compare", "--out", f"{UNWRITABLE}/out"], EXIT_USAGE, ["--out"]),
+    ("tcu-diag", ["--interface", "socketcan", "--channel", "nosuchcan0", "info"], EXIT_BUS, ["socketcan"]),
 ]
 
 
@@ -90,7 +93,8 @@ def test_unknown_key_lists_five_closest_and_stays_short(capsys) -> None:
 
 def test_every_help_documents_the_exit_codes(capsys) -> None:
     for prog, main in PROGRAMS.items():
-        sub = {"tcu-service": ["run", "design"], "plant-emulator": ["run"], "tcu-bench": ["simulate", "compare"]}[prog]
+        sub = {"tcu-service": ["run", "design"], "plant-emulator": ["run"], "tcu-bench": ["simulate", "compare"],
+               "tcu-diag": []}[prog]
         for argv in ([], *([s] for s in sub)):
             with pytest.raises(SystemExit) as exc:
                 main([*argv, "--help"])

@@ -38,7 +38,7 @@ MATRIX = {
         "SlipSpeedEstimate", "SlipSpeedReference", "OutputTorqueEstimate", "OutputTorqueReference"}),
     0x7F0: ("PLANT_Truth", "PLANT", {"LOGGER"}, {"OutputShaftTorque", "Clutch2Slip", "VehicleAccel", "ClutchEnergy"}),
 }
-# DESIGN §7 diagnostics: id → (name, sender, DiagRequest/DiagResponse attribute set)
+# docs/DESIGN.md §7 diagnostics: id → (name, sender, DiagRequest/DiagResponse attribute set)
 DIAGNOSTIC = {
     0x7DF: ("DIAG_FunctionalRequest", "TESTER", "DiagRequest"),
     0x7E1: ("TCU_DiagRequest", "TESTER", "DiagRequest"),
