@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from hevcan.fastinit import fast_init
 from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
@@ -50,6 +51,7 @@ class GuardConfig:
     max_dt_s: float = 0.02  # slew budget never grows beyond two cycles after a late tick
 
 
+@fast_init
 @dataclass(frozen=True)
 class GuardReport:
     """What the guard changed in the last cycle (for tracing and tests)."""

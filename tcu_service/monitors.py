@@ -34,6 +34,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable, Sequence
 
+from hevcan.fastinit import fast_init
+
 # ----------------------------------------------------------------------------------------------
 # thresholds (physical justification in the comments)
 # ----------------------------------------------------------------------------------------------
@@ -108,6 +110,7 @@ ACTUATOR_GRACE_CYCLES = 20
 # ----------------------------------------------------------------------------------------------
 # building blocks
 # ----------------------------------------------------------------------------------------------
+@fast_init
 @dataclass(frozen=True)
 class MonitorResult:
     """Outcome of one monitor evaluation."""
@@ -403,6 +406,7 @@ class ClutchStuckMonitor:
 # ----------------------------------------------------------------------------------------------
 # the TCU's bundle (what the node wires into the reaction ladder)
 # ----------------------------------------------------------------------------------------------
+@fast_init
 @dataclass(frozen=True)
 class MonitorFlags:
     """Debounced flags of one TCU cycle, with the first reason of each (empty when clear)."""

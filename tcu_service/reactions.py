@@ -53,9 +53,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from hevcan.fastinit import fast_init
 from tcu_service.calibration import NOMINAL, Calibration
 from tcu_service.types import FaultFlags, TcuInputs
-
 
 _FAULTS: dict[tuple[bool, ...], FaultFlags] = {}
 
@@ -78,6 +78,7 @@ class ReactionConfig:
     timing_fault_window_s: float = 1.0
 
 
+@fast_init
 @dataclass(frozen=True)
 class Reactions:
     """Result of one evaluation of the ladder."""
