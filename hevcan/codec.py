@@ -137,12 +137,16 @@ class _IntelLayout:
             dec_checked.extend(dec[-(3 if s.is_signed else 1) - 1:])
             if s.name in user:
                 dec_checked += [f"    if not (lo{i} <= out[n{i}] <= hi{i}):", "        return None"]
-        src = ["def encode(values):", "    word = 0", *enc_all, f"    return bytearray(word.to_bytes({self.length}, 'little'))",
-               "def encode_checked(values, counter):", "    word = 0", *enc_user,
+        # the constants become keyword-only defaults: local (LOAD_FAST) reads in the generated code
+        bound = ", ".join([f"{k}={k}" for k in ns] + ["round=round", "bytearray=bytearray", "from_bytes=int.from_bytes"])
+        src = [f"def encode(values, *, {bound}):", "    word = 0", *enc_all,
                f"    return bytearray(word.to_bytes({self.length}, 'little'))",
-               "def decode(data):", "    word = int.from_bytes(data, 'little')", "    out = {}", *dec, "    return out",
-               "def decode_checked(data):", "    word = int.from_bytes(data, 'little')", "    out = {}", *dec_checked,
-               "    return out"]
+               f"def encode_checked(values, counter, *, {bound}):", "    word = 0", *enc_user,
+               f"    return bytearray(word.to_bytes({self.length}, 'little'))",
+               f"def decode(data, *, {bound}):", "    word = from_bytes(data, 'little')", "    out = {}", *dec,
+               "    return out",
+               f"def decode_checked(data, *, {bound}):", "    word = from_bytes(data, 'little')", "    out = {}",
+               *dec_checked, "    return out"]
         exec(compile("\n".join(src), f"<hevcan layout {message.name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
         #: ``encode(values)`` with every signal (E2E fields included), no range check.
         self.encode: Callable[[Mapping[str, float]], bytearray] = ns["encode"]  # type: ignore[assignment]
