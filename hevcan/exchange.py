@@ -123,7 +123,7 @@ class _VirtualPort:
             listener.on_message_received(msg)
 
     def drain(self) -> list[can.Message]:
-        out = []
+        out: list[can.Message] = []
         recv = self.bus.recv
         while True:
             m = recv(timeout=0)

@@ -44,6 +44,6 @@ def fast_init(cls: type[T]) -> type[T]:
     exec(compile(src, f"<fast_init {cls.__qualname__}>", "exec"), ns)  # noqa: S102 - generated from the fields
     init = ns["__init__"]
     init.__qualname__ = f"{cls.__qualname__}.__init__"  # type: ignore[attr-defined]
-    init.__doc__ = cls.__init__.__doc__  # type: ignore[misc]
-    cls.__init__ = init  # type: ignore[misc]
+    init.__doc__ = cls.__init__.__doc__
+    setattr(cls, "__init__", init)  # noqa: B010 - replacing the method of an existing class
     return cls

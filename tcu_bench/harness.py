@@ -67,7 +67,7 @@ __all__ = [
 
 
 def _drain(bus: can.BusABC) -> list[can.Message]:
-    msgs = []
+    msgs: list[can.Message] = []
     while True:
         m = bus.recv(timeout=0)
         if m is None:
@@ -124,7 +124,7 @@ async def _run_realtime(config: RunConfig, scenario) -> RunResult:
             rc = await tcu_task
             plant_bus.shutdown()
         wall = time.perf_counter() - wall0
-        trace = K.read_trace_csv(trace_path)
+        csv_columns = K.read_trace_csv(trace_path)
     raw = _drain(log_bus)
     log_bus.shutdown()
     if rc != 0:
@@ -138,7 +138,7 @@ async def _run_realtime(config: RunConfig, scenario) -> RunResult:
         for m in raw
         if m.arbitration_id in names
     ]
-    trace = Trace({c: trace[c] for c in TRACE_COLUMNS})
+    trace = Trace({c: csv_columns[c] for c in TRACE_COLUMNS})
     # wall time of the emulated run = span of the plant's frames (wall-clock stamps of the virtual
     # bus): excludes the TCU's start-up and the services' shutdown (run_emulator's Notifier.stop()
     # blocks the shared loop for up to its 1 s receive timeout)

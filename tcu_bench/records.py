@@ -21,6 +21,7 @@ from typing import Any
 
 import can
 import numpy as np
+from can.io.generic import MessageWriter
 
 LOG_FORMATS = ("blf", "asc", "log", "mf4")
 #: Columns holding text (not converted to floats).
@@ -84,7 +85,7 @@ def check_log_format(fmt: str) -> None:
             ) from None
 
 
-def can_log_writer(path: str | Path) -> can.Listener:
+def can_log_writer(path: str | Path) -> MessageWriter:
     """python-can's writer for the file's suffix; close it with ``stop()`` (or use ``with``).
 
     python-can's MF4Writer stamps its header with the wall-clock start and stores
@@ -96,7 +97,7 @@ def can_log_writer(path: str | Path) -> can.Listener:
     writer = can.Logger(str(path))
     if path.suffix.lower() == ".mf4" and hasattr(writer, "_start_time"):
         writer._start_time = 0.0
-        writer.last_timestamp = 0.0
+        setattr(writer, "last_timestamp", 0.0)  # noqa: B010 - an MF4Writer attribute
     return writer
 
 
