@@ -5,7 +5,7 @@
 Reports the real-time factor (simulated s / wall s) and µs per 10 ms of simulated time (one TCU
 cycle = 10 plant steps + 7 encoded frames + 5 received TCU frames), plus a breakdown measured
 in isolation: plant physics step, sensor model, E2E encoding (cantools + CRC), RX supervision.
-Target (issue 3): ≥ 200× real time on one core. Not a timed test.
+Target: ≥ 200× real time on one core. Not a timed test.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ TCU_VALUES = {
     "TCU_GearCmd": {"Shaft1GearTarget": 1, "Shaft2GearTarget": 2},
     "TCU_Status": {"CurrentGear": 1, "TargetGear": 1, "ShiftPhase": 0, "ControllerMode": 0, "FaultRxTimeout": 0,
                    "FaultE2E": 0, "FaultPlausibility": 0, "FaultOverrun": 0, "FaultBus": 0, "FaultActuator": 0,
-                   "ShiftRefused": 0, "FaultTiming": 0, "CycleOverruns": 0, "E2EErrorCount": 0},
+                   "ShiftRefused": 0, "FaultTiming": 0, "CycleOverruns": 0, "E2EErrorCount": 0, "DtcEventCount": 0},
     "TCU_ControlDebug": {"SlipSpeedEstimate": 0.0, "SlipSpeedReference": 0.0,
                          "OutputTorqueEstimate": 0.0, "OutputTorqueReference": 0.0},
 }

@@ -23,6 +23,8 @@ Usage::
                                          [--skip-compute] [--json FILE]
 
     python benchmarks/bench_tcu_cycle.py --no-ticker --before DIR [--rounds 3]   # side by side
+
+Measured figures and the method: docs/TWO_PROCESS.md and docs/RESULTS.md.
 """
 
 from __future__ import annotations

@@ -5,9 +5,17 @@ Pure and clock-free: every entry point takes the time ``t_s`` as an argument. Us
 
 Per frame (``on_frame``):
 
-* unknown IDs, extended/remote/error frames are ignored and counted;
+* a frame whose format differs from the DBC definition of its ID — CAN FD instead of classical
+  (or the reverse), extended instead of standard identifier, a remote frame, an error frame — is
+  *not* that message (python-can's filters and AUTOSAR CanIf's frame-type check do the same): it
+  is ignored with verdict ``WRONG_FORMAT`` and counted (``RxCounters.format_errors``), so it never
+  reaches the E2E state machine (an FD copy of a sensor frame would otherwise look REPEATED);
+* unknown IDs are ignored and counted;
+* the node's diagnostic request IDs (``diagnostic_ids``: raw ISO-TP, no E2E) are known:
+  ``DIAGNOSTIC``, handed to the node's diagnostic server, never checked here; the diagnostic
+  response ID is one of the node's own TX IDs like any other (another sender = intrusion);
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
-  frame we sent recently (``udp_multicast`` loops our own datagrams back, DESIGN §5);
+  frame we sent recently (``udp_multicast`` loops our own datagrams back, docs/DESIGN.md §5);
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
   last CRC-valid counter (MaxDeltaCounter = 1): 1 → OK, 0 → REPEATED, >1 → WRONGSEQUENCE;
 * every decoded signal is range-checked against the DBC (cantools checks ranges only on encode).
@@ -16,7 +24,7 @@ Only OK frames publish values (with their receive time ``rx_time_s``); any other
 the last valid values untouched. Separately, ``good_time_s`` is the receive time of the last
 *good* frame: one that passed the length, CRC and range checks and whose counter moved (OK or
 WRONGSEQUENCE; not REPEATED, i.e. not a frozen counter). The TCU's 100 ms SAFE_STATE clock runs
-from it (``MessageStatus.invalid_for_s``, DESIGN §4.2 as decided for issue 8): a swapped pair or
+from it (``MessageStatus.invalid_for_s``, docs/DESIGN.md §4.2): a swapped pair or
 a lost frame makes the state machine INVALID for ≈ 50 ms, but frames that keep arriving intact
 keep that clock from running; silence, CRC / length / range errors and a frozen counter do not
 refresh it.
@@ -24,7 +32,7 @@ refresh it.
 Per message, the AUTOSAR E2E_SM (window 5; MinOk/MaxErr Init 2/1, Valid 3/1, Invalid 5/0) is fed
 one status per received frame and one NONEWDATA per supervision cycle (``tick``) in which no
 frame arrived. At 10 ms that gives INVALID on the 3rd consecutive missing or repeated frame
-and after 2 errors in 5, and VALID again after 5 clean frames (DESIGN §4.1).
+and after 2 errors in 5, and VALID again after 5 clean frames (docs/DESIGN.md §4.1).
 """
 
 from __future__ import annotations
@@ -51,9 +59,11 @@ class FrameVerdict(Enum):
     CRC_ERROR = "CRC_ERROR"
     LENGTH_ERROR = "LENGTH_ERROR"
     RANGE_ERROR = "RANGE_ERROR"
-    UNKNOWN_ID = "UNKNOWN_ID"  # not in our RX list (or extended/remote/error frame)
+    UNKNOWN_ID = "UNKNOWN_ID"  # not in our RX list
+    WRONG_FORMAT = "WRONG_FORMAT"  # FD/extended/remote/error frame: not the DBC message of its ID
     INTRUSION = "INTRUSION"  # one of our own TX IDs, sent by someone else
     ECHO = "ECHO"  # our own frame looped back by the bus (udp_multicast)
+    DIAGNOSTIC = "DIAGNOSTIC"  # a diagnostic request ID (raw ISO-TP frame for the UDS server)
 
 
 class E2EProfileStatus(Enum):
@@ -85,7 +95,7 @@ class SmState(Enum):
 
 @dataclass(frozen=True)
 class E2ESmConfig:
-    """AUTOSAR E2E_SM configuration (DESIGN §4.1)."""
+    """AUTOSAR E2E_SM configuration (docs/DESIGN.md §4.1)."""
 
     window_size: int = 5
     min_ok_init: int = 2
@@ -202,7 +212,7 @@ class MessageStatus:
         *Good* = passed the length, CRC and range checks and its counter is not REPEATED (a
         WRONGSEQUENCE frame after a loss or a swap is good; its values are still not published).
         Measured from the last good frame, neither from the VALID→INVALID transition nor from
-        the last VALID instant, so the TCU's 100 ms rule (DESIGN §4.2) fires 100 ms after the
+        the last VALID instant, so the TCU's 100 ms rule (docs/DESIGN.md §4.2) fires 100 ms after the
         message stopped delivering intact frames — not while intact frames keep arriving but the
         E2E_SM is still collecting its MinOkInvalid = 5 clean ones after a swap."""
         if self.valid:
@@ -220,7 +230,9 @@ class RxCounters:
     sequence_errors: int  # WRONGSEQUENCE and REPEATED frames
     unknown_frames: int
     intrusions: int
+    format_errors: int  # frames ignored because their format is not the DBC's (WRONG_FORMAT)
     echoes: int
+    diagnostic_frames: int  # frames on the diagnostic request IDs
     timeouts: int  # transitions into INVALID caused by missing frames
     invalid_events: int  # all transitions into INVALID
 
@@ -235,6 +247,9 @@ class RxSupervisor:
     own_tx_ids : frame IDs this node sends; seeing them from the bus is an intrusion.
     config : E2E_SM configuration.
     echo_memory : how many recently sent frames per own ID are remembered as echoes.
+    diagnostic_ids : diagnostic request IDs this node answers (verdict ``DIAGNOSTIC``).
+    echo_memory_by_id : per-ID override of ``echo_memory`` (an ISO-TP response sends up to a
+        block of consecutive frames back to back, all of which may loop back).
     """
 
     def __init__(
@@ -244,6 +259,8 @@ class RxSupervisor:
         own_tx_ids: Iterable[int] = (),
         config: E2ESmConfig | None = None,
         echo_memory: int = 4,
+        diagnostic_ids: Iterable[int] = (),
+        echo_memory_by_id: Mapping[int, int] | None = None,
     ) -> None:
         self.codec = codec
         self.config = config or E2ESmConfig()
@@ -253,11 +270,17 @@ class RxSupervisor:
             self._rx[spec.frame_id] = MessageRxState(spec=spec, sm=E2EStateMachine(self.config))
         self._by_name = {s.spec.name: s for s in self._rx.values()}
         self.own_tx_ids = frozenset(own_tx_ids)
+        by_id = {sp.frame_id: sp for sp in codec.specs}
+        self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
-        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=echo_memory) for i in self.own_tx_ids}
+        sizes = echo_memory_by_id or {}
+        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=sizes.get(i, echo_memory)) for i in self.own_tx_ids}
+        self.diagnostic_ids = frozenset(diagnostic_ids)
+        self._diagnostic = 0
         self._e2e_errors = 0
         self._sequence_errors = 0
         self._unknown = 0
+        self._format_errors = 0
         self._intrusions = 0
         self._echo_count = 0
         self._timeouts = 0
@@ -283,9 +306,19 @@ class RxSupervisor:
         is_extended: bool = False,
         is_remote: bool = False,
         is_error: bool = False,
+        is_fd: bool = False,
     ) -> FrameVerdict:
         """Check one received frame at time ``t_s``; never raises on any payload."""
-        if is_error or is_remote or is_extended:
+        rx = self._rx.get(frame_id)
+        if is_error or is_remote or (
+            (rx is not None or frame_id in self.own_tx_ids)
+            and (is_extended, is_fd) != self._format_of(frame_id, rx)
+        ):
+            self._format_errors += 1
+            if rx is not None:
+                rx.counts[FrameVerdict.WRONG_FORMAT] = rx.counts.get(FrameVerdict.WRONG_FORMAT, 0) + 1
+            return FrameVerdict.WRONG_FORMAT
+        if is_extended:  # a 29-bit identifier is another ID than the 11-bit one of the same value
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         if frame_id in self.own_tx_ids:
@@ -297,8 +330,10 @@ class RxSupervisor:
             self.last_intrusion_time_s = t_s
             self.last_intrusion_id = frame_id
             return FrameVerdict.INTRUSION
-        rx = self._rx.get(frame_id)
         if rx is None:
+            if frame_id in self.diagnostic_ids:
+                self._diagnostic += 1
+                return FrameVerdict.DIAGNOSTIC
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         verdict, values, good = self._check(rx, bytes(data), dlc)
@@ -329,7 +364,15 @@ class RxSupervisor:
             is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
             is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
             is_error=msg.is_error_frame,  # type: ignore[attr-defined]
+            is_fd=bool(getattr(msg, "is_fd", False)),
         )
+
+    def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
+        """(is_extended, is_fd) of ``frame_id`` in the DBC (an own TX ID or an RX message)."""
+        if rx is not None:
+            return rx.spec.is_extended, rx.spec.is_fd
+        spec = self._own_specs.get(frame_id)
+        return (spec.is_extended, spec.is_fd) if spec is not None else (False, False)
 
     def _check(
         self, rx: MessageRxState, data: bytes, dlc: int | None
@@ -432,8 +475,10 @@ class RxSupervisor:
             e2e_errors=self._e2e_errors,
             sequence_errors=self._sequence_errors,
             unknown_frames=self._unknown,
+            format_errors=self._format_errors,
             intrusions=self._intrusions,
             echoes=self._echo_count,
+            diagnostic_frames=self._diagnostic,
             timeouts=self._timeouts,
             invalid_events=self._invalid_events,
         )

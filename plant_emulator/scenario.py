@@ -10,6 +10,9 @@ Schema (all sections optional except ``[scenario]``; units in the key names)::
     duration_s = 3.5                       # run length (the emulator's finished())
     initial_gear = 1                       # 0 = neutral, clutches open, car coasting
     initial_speed_kmh = 21.0
+    request_input_speed_rpm = 2800.0       # optional, instead of initial_speed_kmh: the start
+                                           # speed is solved so the input speed is this at the
+                                           # first gear event (plant_emulator.launch)
     driver_torque_nm = 100.0               # DriverTorqueDemand (T_e + T_m at the input)
     motor_base_torque_nm = 0.0             # HCU split: engine = clip(demand - base, 0, T_e,max)
     inertia_phase_time_ms = 400.0          # InertiaPhaseTimeTarget
@@ -44,14 +47,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from .errors import ScenarioError
 from .faults import Fault, FaultError
-from .params import GEAR_COUNT, PlantParams
+from .params import GEAR_COUNT, PlantParams, check_bounds
 
 PACKAGE = "plant_emulator.scenarios"
-
-
-class ScenarioError(ValueError):
-    """A scenario cannot be loaded or an override is invalid (message says which and why)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,7 @@ class Scenario:
     duration_s: float = 3.5
     initial_gear: int = 1
     initial_speed_kmh: float = 21.0
+    request_input_speed_rpm: float = 0.0  # > 0: start speed solved from it (start_speed_kmh)
     driver_torque_nm: float = 100.0
     motor_base_torque_nm: float = 0.0
     inertia_phase_time_ms: float = 400.0
@@ -106,6 +107,29 @@ class Scenario:
                     break
         return self.driver_torque_nm * f
 
+    def start_speed_kmh(self) -> float:
+        """Vehicle speed at ``t = 0``: ``initial_speed_kmh``, or with ``request_input_speed_rpm``
+        set the speed solved so the input speed at the shift request equals it
+        (:func:`plant_emulator.launch.solve_start_speed_kmh`)."""
+        if self.request_input_speed_rpm <= 0.0:
+            return self.initial_speed_kmh
+        from .launch import request_time_s, solve_start_speed_kmh
+
+        t_req = request_time_s(self.initial_gear, self.events)
+        if t_req is None or self.initial_gear == 0:
+            raise ScenarioError(
+                f"scenario {self.name!r}: request_input_speed_rpm needs an initial gear 1..{GEAR_COUNT} "
+                "and a gear event that changes it"
+            )
+        v = solve_start_speed_kmh(self.plant, self.initial_gear, self.request_input_speed_rpm, t_req,
+                                  self.driver_demand_at, self.motor_base_torque_nm)
+        if not 0.0 < v <= 250.0:
+            raise ScenarioError(
+                f"scenario {self.name!r}: an input speed of {self.request_input_speed_rpm:g} rpm at the "
+                f"request ({t_req:g} s) needs a start speed of {v:.1f} km/h (must be 0..250)"
+            )
+        return v
+
     @property
     def coast(self) -> bool:
         """Neutral start: both shafts in neutral, clutches open."""
@@ -122,6 +146,7 @@ SCENARIO_KEYS: dict[str, type] = {
     "duration_s": float,
     "initial_gear": int,
     "initial_speed_kmh": float,
+    "request_input_speed_rpm": float,
     "driver_torque_nm": float,
     "motor_base_torque_nm": float,
     "inertia_phase_time_ms": float,
@@ -143,10 +168,9 @@ def _key_type(key: str) -> type:
         return SCENARIO_KEYS[name]
     if section == "plant" and name in _PLANT_TYPES:
         return _PLANT_TYPES[name]
-    keys = valid_keys()
-    close = difflib.get_close_matches(key, keys, n=5, cutoff=0.5)
-    rest = [k for k in keys if k not in close]
-    raise ScenarioError(f"unknown key {key!r}; valid keys: {', '.join(close + rest)}")
+    close = difflib.get_close_matches(key, valid_keys(), n=5, cutoff=0.3)
+    hint = f"closest: {', '.join(close)}; " if close else ""
+    raise ScenarioError(f"unknown key {key!r}; {hint}--list-keys lists all {len(valid_keys())}")
 
 
 _TYPE_NAMES = {float: "float", int: "int", bool: "bool (true/false)", str: "string", tuple: "comma-separated numbers"}
@@ -211,14 +235,40 @@ def _coerce(key: str, want: type, value: Any, default_len: int | None = None) ->
     raise bad()
 
 
+#: physical / DBC bounds of the numeric ``scenario.*`` keys: (low, high, unit)
+SCENARIO_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "duration_s": (0.0, 3600.0, "s"),  # low bound exclusive
+    "driver_torque_nm": (-200.0, 320.0, "N·m"),  # DBC DriverTorqueDemand
+    "motor_base_torque_nm": (-200.0, 320.0, "N·m"),
+    "inertia_phase_time_ms": (0.0, 1275.0, "ms"),  # DBC InertiaPhaseTimeTarget
+}
+
+
 def _check_scenario(s: Scenario) -> Scenario:
-    if not s.duration_s > 0:
-        raise ScenarioError(f"scenario {s.name!r}: duration_s must be > 0, got {s.duration_s}")
+    if not 0 < s.duration_s <= SCENARIO_BOUNDS["duration_s"][1]:
+        raise ScenarioError(f"scenario.duration_s = {s.duration_s:g} is out of range: allowed (0, 3600] s")
+    for key in ("driver_torque_nm", "motor_base_torque_nm", "inertia_phase_time_ms"):
+        lo, hi, unit = SCENARIO_BOUNDS[key]
+        v = getattr(s, key)
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ScenarioError(f"scenario.{key} = {v:g} is out of range: allowed [{lo:g}, {hi:g}] {unit}")
+    if s.seed < 0:
+        raise ScenarioError(f"seed = {s.seed} is out of range: allowed 0 or more")
+    try:
+        check_bounds(s.plant)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
     if not 0 <= s.initial_gear <= GEAR_COUNT:
         raise ScenarioError(f"scenario {s.name!r}: initial_gear must be 0..{GEAR_COUNT}, got {s.initial_gear}")
     if not 0 <= s.initial_speed_kmh <= 250:
         raise ScenarioError(f"scenario {s.name!r}: initial_speed_kmh must be 0..250, got {s.initial_speed_kmh}")
+    if s.request_input_speed_rpm < 0:
+        raise ScenarioError(f"scenario {s.name!r}: request_input_speed_rpm must be >= 0 (0 = use "
+                            f"initial_speed_kmh), got {s.request_input_speed_rpm}")
     for ev in s.events:
+        if not 0 <= ev.t_s <= s.duration_s:
+            raise ScenarioError(f"scenario {s.name!r}: event t_s must be in [0, duration_s = {s.duration_s:g}] s, "
+                                f"got {ev.t_s:g}")
         if not 0 <= ev.target_gear <= GEAR_COUNT:
             raise ScenarioError(f"scenario {s.name!r}: event target_gear must be 0..{GEAR_COUNT}, got {ev.target_gear}")
     return s
@@ -233,7 +283,8 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str | tuple[str, Any
             key, sep, raw = item.partition("=")
             key = key.strip()
             if not sep or not key:
-                raise ScenarioError(f"override {item!r} is not KEY=VALUE; valid keys: {', '.join(valid_keys())}")
+                raise ScenarioError(f"override {item!r} is not KEY=VALUE (e.g. plant.vehicle_mass_kg=1700); "
+                                    "--list-keys lists the keys")
             value: Any = raw.strip()
         else:
             key, value = item
@@ -246,6 +297,10 @@ def apply_overrides(scenario: Scenario, overrides: Iterable[str | tuple[str, Any
         else:
             default_len = len(getattr(scenario.plant, name)) if want is tuple else None
             plant_changes[name] = _coerce(key, want, value, default_len)
+    if "initial_speed_kmh" in top:  # an explicit start speed replaces a solved one
+        if top.get("request_input_speed_rpm", 0.0) > 0:
+            raise ScenarioError("give scenario.initial_speed_kmh or scenario.request_input_speed_rpm, not both")
+        top["request_input_speed_rpm"] = 0.0
     plant = dataclasses.replace(scenario.plant, **plant_changes) if plant_changes else scenario.plant
     return _check_scenario(dataclasses.replace(scenario, plant=plant, **top))
 
@@ -330,6 +385,8 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
         kwargs["faults"] = tuple(faults)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
+    if "initial_speed_kmh" in kwargs and kwargs.get("request_input_speed_rpm", 0.0) > 0:
+        raise ScenarioError(f"{source}: give scenario.initial_speed_kmh or scenario.request_input_speed_rpm, not both")
     kwargs.setdefault("name", Path(source.split(" ")[0]).stem)
     return _check_scenario(Scenario(source=source, **kwargs))
 

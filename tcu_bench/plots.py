@@ -1,10 +1,10 @@
 """Figures of the bench (matplotlib, Agg backend, no display needed).
 
-- :func:`plot_shift` → ``shift.png``: the seed's Fig. 4 panels (a) clutch actuator positions
+- :func:`plot_shift` → ``shift.png``: the paper's Fig. 4 panels (a) clutch actuator positions
   (command and actual), (b) torques (engine, motor, clutch 1, clutch 2), (c) angular speeds
   (engine, input shafts), (d) on-coming clutch slip with its reference, (e) output-shaft torque
   (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass).
-- :func:`plot_compare` → ``compare.png``: the seed's Figs 6–9 on one page, H∞ (left) and PD
+- :func:`plot_compare` → ``compare.png``: the paper's Figs 6–9 on one page, H∞ (left) and PD
   (right), feed-forward error 0 (solid) and 0.3 (dashed): torques, slip, output torque and the
   clutch-2 torque command ``T_c2,d``.
 
@@ -58,12 +58,32 @@ def _on_coming(kpis: Mapping[str, Any] | None, trace: Mapping[str, Any]) -> int:
     return K.shaft_of_gear(int(to_gear)) if to_gear else 2
 
 
-def _phase_marks(ax, trace: Mapping[str, Any]) -> None:
+PHASE_LINE = dict(color="0.55", lw=0.8, ls=":", zorder=0)
+
+
+def _phase_marks(ax, trace: Mapping[str, Any], names: bool = False) -> None:
+    """Dotted vertical line at every ``shift_phase`` change (labelled "phase change" once, for the
+    legend); with ``names`` the new phase's name is written at the top of the axes."""
     phases = [str(p) for p in trace["shift_phase"]]
     t = np.asarray(trace["time_s"], dtype=float)
+    label = "shift-phase change"
     for i in range(1, len(phases)):
         if phases[i] != phases[i - 1]:
-            ax.axvline(t[i], color="0.75", lw=0.7, ls=":", zorder=0)
+            ax.axvline(t[i], label=label, **PHASE_LINE)
+            label = "_nolegend_"
+            if names:
+                ax.text(t[i], 1.0, " " + phases[i], transform=ax.get_xaxis_transform(), rotation=90,
+                        va="top", ha="left", fontsize=6, color="0.35")
+
+
+def _kpi_text(kpis: Mapping[str, Any]) -> str:
+    """KPIs for a title, each with the precision it deserves (``energy 4.37 kJ``)."""
+    def num(key: str, fmt: str, scale: float = 1.0) -> str:
+        v = kpis.get(key)
+        return "—" if v is None else format(float(v) * scale, fmt)
+
+    return (f"inertia phase {num('inertia_phase_s', '.3f')} s, peak jerk {num('peak_jerk_m_s3', '.1f')} m/s³, "
+            f"friction energy {num('friction_energy_j', '.2f', 1e-3)} kJ")
 
 
 def _fmt(v) -> str:
@@ -76,7 +96,7 @@ def _plot(ax, t, y, *args, **kw):
 
 
 def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: str | Path, title: str = "") -> None:
-    """Write the six-panel shift figure (seed Fig. 4 layout) to ``path``."""
+    """Write the six-panel shift figure (the paper's Fig. 4 layout) to ``path``."""
     t = np.asarray(trace["time_s"], dtype=float)
     lo, hi = _window(trace, kpis)
     m = (t >= lo) & (t <= hi)
@@ -132,18 +152,16 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
 
     # fixed legend corners and margins: loc="best" and tight_layout cost more than the rest of the
     # figure (both search over every drawn point / text extent)
-    for ax, loc in zip(axes.flat, _SHIFT_LEGEND_LOC):
-        _phase_marks(ax, {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]})
+    window = {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]}
+    for i, (ax, loc) in enumerate(zip(axes.flat, _SHIFT_LEGEND_LOC)):
+        _phase_marks(ax, window, names=i < 2)
         ax.grid(True, lw=0.3)
         ax.legend(fontsize=7, loc=loc)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if kpis:
-        info = (
-            f"inertia {kpis.get('inertia_phase_s')} s, peak jerk {kpis.get('peak_jerk_m_s3')} m/s³, "
-            f"energy {kpis.get('friction_energy_j')} J"
-        )
-        title = f"{title}   {info}" if title else info
+        info = _kpi_text(kpis)
+        title = f"{title}\n{info}" if title else info
     if title:
         fig.suptitle(title, fontsize=10)
     fig.subplots_adjust(**_SHIFT_MARGINS)

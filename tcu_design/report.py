@@ -9,47 +9,28 @@ Prints a short summary (γ_min, γ, ε, worst-corner spectral radius, crossover 
 writes ``design.json`` (``Ts``, ``gamma_min``, ``gamma``, ``epsilon_max``, ``plant``/``W1``/``Ks``/
 ``controller`` as ``{A, B, C, D}`` nested lists, ``feedback``, the 81-corner stability report and the
 crossovers); ``--plot`` writes singular values of ``G``, ``G_s`` and the loop gain ``G K`` and the
-closed-loop step responses of both channels (matplotlib, Agg). Exit 0 on success, 2 on bad usage.
+closed-loop step responses of both channels (matplotlib, Agg). Exit codes: :mod:`hevcan.cliutil`.
 
-:func:`report` takes plain arguments (the ``tcu-service design`` command calls it through
-:func:`tcu_design.cli.design_command`); :func:`main` is a standalone entry point.
+:func:`report` takes plain arguments; the ``design`` command of ``tcu-service``
+(:mod:`tcu_service.subparsers.design`) checks the output paths first and calls it; :func:`main` is
+a standalone entry point.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
-import sys
 from typing import Any
 
 import control
 import numpy as np
 
+from hevcan.cliutil import UsageError, run_main
 from tcu_service.calibration import NOMINAL, Calibration
 from tcu_design.design import InertiaDesign, crossover_frequencies, design_inertia_controller
+from tcu_service.subparsers.design import add_arguments, config_from_args
 
-__all__ = ["add_arguments", "report", "run", "main", "design_to_json", "parse_shift", "SHIFT_CHOICES"]
-
-SHIFT_CHOICES = ("1-2", "2-3", "3-4", "4-5", "5-6")
-
-
-def parse_shift(text: str) -> tuple[int, int]:
-    """``"1-2"`` → ``(1, 2)``; raises ``argparse.ArgumentTypeError`` for anything else."""
-    m = re.fullmatch(r"\s*([1-6])\s*-\s*([1-6])\s*", text or "")
-    if not m or int(m.group(2)) != int(m.group(1)) + 1:
-        raise argparse.ArgumentTypeError(
-            f"invalid shift {text!r}: expected an upshift n-(n+1), one of {', '.join(SHIFT_CHOICES)}")
-    return int(m.group(1)), int(m.group(2))
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``design`` options to ``parser``."""
-    parser.add_argument("--shift", type=parse_shift, default=(1, 2), metavar="N-M",
-                        help=f"upshift to design ({'|'.join(SHIFT_CHOICES)}; default 1-2)")
-    parser.add_argument("--json", dest="json_file", metavar="FILE", help="write design.json here")
-    parser.add_argument("--plot", dest="plot_file", metavar="FILE", help="write the design plot (PNG/PDF/SVG) here")
-    parser.add_argument("--ts", type=float, default=0.01, help=argparse.SUPPRESS)
+__all__ = ["design_to_json", "main", "report"]
 
 
 def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
@@ -57,7 +38,7 @@ def _ss_dict(sys_: control.StateSpace) -> dict[str, Any]:
 
 
 def design_to_json(design: InertiaDesign) -> dict[str, Any]:
-    """The DESIGN §6.4 ``design.json`` object for a design."""
+    """The docs/DESIGN.md §6.4 ``design.json`` object for a design."""
     cross = crossover_frequencies(design)
     worst = design.worst_corner
     return {
@@ -151,11 +132,6 @@ def _plot(design: InertiaDesign, path: str) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace, cal: Calibration = NOMINAL) -> int:
-    """Run the design report for parsed ``args`` (:func:`add_arguments`); returns the exit code."""
-    return report(args.shift, args.json_file, args.plot_file, float(getattr(args, "ts", 0.01)), cal)
-
-
 def report(shift: tuple[int, int] = (1, 2), json_file: str | None = None, plot_file: str | None = None,
            ts_s: float = 0.01, cal: Calibration = NOMINAL) -> int:
     """Print the design summary of one upshift, optionally write ``design.json`` and the plot.
@@ -169,8 +145,7 @@ def report(shift: tuple[int, int] = (1, 2), json_file: str | None = None, plot_f
     try:
         design = design_inertia_controller(cal, from_gear, to_gear, float(ts_s))
     except ValueError as exc:
-        print(f"tcu-service design: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"design {from_gear}-{to_gear} failed: {exc}") from None
     data = design_to_json(design)
     st = data["stability"]
     cr = data["crossovers_rad_s"]
@@ -182,13 +157,16 @@ def report(shift: tuple[int, int] = (1, 2), json_file: str | None = None, plot_f
           f"{st['worst_spectral_radius']:.4f}")
     print(f"  crossover: slip/motor loop {cr['slip']:.1f} rad/s, torque/clutch loop {cr['torque']:.1f} rad/s")
     print(f"  controller: {design.K.nstates} states, feedback '{design.feedback}' (u = K (r - y))")
-    if json_file:
-        with open(json_file, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1)
-        print(f"  wrote {json_file}")
-    if plot_file:
-        _plot(design, plot_file)
-        print(f"  wrote {plot_file}")
+    try:
+        if json_file:
+            with open(json_file, "w", encoding="utf-8") as fh:
+                json.dump(data, fh, indent=1)
+            print(f"  wrote {json_file}")
+        if plot_file:
+            _plot(design, plot_file)
+            print(f"  wrote {plot_file}")
+    except OSError as exc:
+        raise UsageError(f"cannot write the design report: {exc.strerror or exc}; choose another path") from None
     return 0
 
 
@@ -200,7 +178,12 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help
         return int(exc.code or 0)
-    return run(args)
+
+    def _run(_argv: object) -> int:
+        cfg = config_from_args(args)
+        return report((cfg.from_gear, cfg.to_gear), cfg.json_file, cfg.plot_file, cfg.ts_s)
+
+    return run_main("tcu-service design", _run, argv)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (DESIGN §1.2, §3.3, §4.2).
+"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (docs/DESIGN.md §1.2, §3.3, §4.2).
 
 Composes the reaction ladder (:mod:`tcu_service.reactions`), the shift sequencer
 (:mod:`tcu_service.sequencer`), the output-torque observer, the inertia-phase controller
@@ -9,8 +9,8 @@ controller (:mod:`tcu_service.guard`); the node applies it to what this returns.
 Commands per phase (clutch k drives input shaft k: odd gears on 1, even on 2):
 
 * start-up (inputs never all valid yet): FIXED_GEAR, both clutches open (0 mm), no torque
-  intervention, synchronizers held where TSS reports them (no ``TCU_GearCmd`` at all while TSS is
-  not valid). The same wait is re-entered when the whole rest bus is lost outside a shift.
+  intervention, synchronizers held where TSS reports them (``TCU_GearCmd`` = HOLD on both shafts while TSS
+  is not valid). The same wait is re-entered when the whole rest bus is lost outside a shift.
 * FIXED_GEAR(n): engaged clutch clamped with margin — position for
   ``min(capacity, max(clamp_factor·max(|T_demand|, |T_in|), clamp_floor))`` — other clutch open,
   idle shaft in neutral, no intervention.
@@ -70,7 +70,7 @@ class CoreConfig:
     # before the references start, the soft lock-up adds ≈ 35 ms at the end).
     inertia_time_lead_s: float = 0.03
     # Output-torque reference of the inertia phase (reference shaping for jerk): no mid-phase hump
-    # (β = 0; the seed's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
+    # (β = 0; the paper's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
     # transition (peak rate π/2·ΔT/T, the lowest of the zero-end-rate shapes; quintic: 1.875·ΔT/T)
     # spanning the whole *measured* inertia-phase target (not the shortened slip reference), since
     # vehicle jerk is proportional to the output-torque rate.

@@ -1,7 +1,7 @@
 """Asyncio shell of the TCU (``tcu-service run``): bus + clock around the pure :class:`TcuNode`.
 
 * The bus comes from :func:`hevcan.busfactory.open_bus`; a failure to open is one clear line
-  and exit code 2, never a hang.
+  and exit code 3 (:mod:`hevcan.cliutil`), never a hang.
 * Reception: one ``can.Notifier`` per bus, with ``loop=`` (``udp_multicast``/``socketcan`` use
   ``loop.add_reader``; ``virtual`` has no fileno, so python-can uses a thread). Frames reach
   ``node.on_message`` in the loop thread with a ``loop.time()``-relative receive time (for the
@@ -16,6 +16,10 @@
   clock of python-can's receive timestamps) — plus every garbage-collector pause, written as CSV
   on exit. It lets a benchmark separate the TCU's own timing (ticker lateness, send path, GC)
   from what a receiver sees.
+* Diagnostics (``node.diag``, :class:`tcu_service.diag.hook.DiagHook`): attached once the
+  Notifier runs; ISO-TP frames are handled and answered in the loop thread between ticks (never
+  inside one), every response frame is noted as an own frame (echo discount) and logged; on exit
+  the hook is closed after the safe-state frames (its store writes are flushed, bounded).
 * SIGINT/SIGTERM (or ``--duration``): the SAFE_STATE frames are sent first, then the Notifier
   is stopped, then the bus shut down; exit 0. A bus failing while running (receive error, or
   sending failing for ``fatal_send_errors`` consecutive cycles) ends with a clear message, exit 1;
@@ -36,14 +40,17 @@ from typing import Callable, TextIO
 
 import can
 
+from hevcan.busfactory import BusOpenError, open_bus, resolve_bus_config
+from hevcan.cliutil import EXIT_BUS, EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from hevcan.supervision import FrameVerdict
 from tcu_service import carstate
-from hevcan.busfactory import BusOpenError, open_bus
+from tcu_service.config import ServiceConfig
 from tcu_service.control.designfile import DesignFileError
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
 
 PERIOD_S = 0.010
-EXIT_OK, EXIT_FAILED, EXIT_BUS_OPEN = 0, 1, 2
+EXIT_BUS_OPEN = EXIT_BUS  # the project-wide code for "the CAN bus could not be opened"
 
 
 @dataclass
@@ -162,6 +169,14 @@ class TimingLog:
                 fh.write(f"{kind},{self._cycle[i]},{self._id[i]},{self._t[i]:.7f},{hexdata}\n")
 
 
+async def run_configured(config: ServiceConfig, **kwargs) -> int:
+    """:func:`run_service` for a frozen :class:`tcu_service.config.ServiceConfig` (the CLI's path)."""
+    return await run_service(config.interface, config.channel, controller=config.controller,
+                             ff_error=config.ff_error, log=config.log, duration_s=config.duration_s,
+                             ticker_mode=config.ticker_mode, timing_log=config.timing_log,
+                             gc_mode=config.gc_mode, **kwargs)
+
+
 def _sched_note() -> str:
     try:
         if os.sched_getscheduler(0) == os.SCHED_FIFO:
@@ -216,13 +231,19 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             print(f"tcu-service: error: {exc}", file=out)
             if bus is not None:
                 bus.shutdown()
-            return EXIT_BUS_OPEN
+            return EXIT_USAGE
     if bus is None:
         try:
+            cfg = resolve_bus_config(interface, channel)
             bus = open_bus(interface, channel)
         except BusOpenError as exc:
             print(f"tcu-service: error: {exc}", file=out)
+            if node is not None and getattr(node, "diag", None) is not None:
+                node.diag.close()
             return EXIT_BUS_OPEN
+        where = f"{cfg['interface']} channel {cfg['channel']}"
+    else:
+        where = str(bus.channel_info)
     stop = stop_event or asyncio.Event()
     failure: list[str] = []
     writer = None
@@ -242,8 +263,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         stats.rx_frames += 1
         if tlog is not None:
             tlog.rx(msg)
-        node.on_message(msg, t_s)
-        if writer is not None:
+        verdict = node.on_message(msg, t_s)
+        if writer is not None and verdict is not FrameVerdict.ECHO:  # own frames are logged as sent
             writer.on_message_received(msg)
 
     def send_all(frames: list[can.Message], t_s: float) -> bool:
@@ -260,6 +281,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 tlog.mark("send", time.monotonic(), f.arbitration_id, f.data)
             if writer is not None:
                 f.timestamp = time.time()
+                f.is_rx = False
                 writer.on_message_received(f)
         node.report_send_ok()
         return True
@@ -272,6 +294,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         except Exception as exc:  # noqa: BLE001 - a software fault: safe outputs, then exit 1
             if not failure:
                 node.ladder.trip(f"internal error: {exc!r}", tick.now_s - t0)
+                if getattr(node, "diag", None) is not None:  # --- diagnostics
+                    node.diag.report_event("internal_error")
             fail(f"internal error in the 10 ms cycle: {exc!r}")
 
     def cycle(tick: Tick) -> None:
@@ -320,6 +344,18 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         loop.set_exception_handler(exception_handler)
         receiver = _Receiver(loop, t0, deliver, lambda exc: fail(f"CAN bus failed while receiving: {exc}"))
         notifier = can.Notifier(bus, [receiver], timeout=0.05, loop=loop)
+        if getattr(node, "diag", None) is not None:  # --- diagnostics: UDS over ISO-TP, answered between ticks
+            diag_id = node.codec.diagnostic("TCU_DiagResponse").frame_id
+
+            def diag_send(f: can.Message) -> None:
+                node.supervisor.note_sent(diag_id, f.data)
+                bus.send(f)
+                stats.frames_sent += 1
+                if writer is not None:
+                    f.timestamp = time.time()
+                    writer.on_message_received(f)
+
+            node.diag.attach(loop, diag_send, lambda: loop.time() - t0)
         if install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 try:
@@ -336,7 +372,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             gc.callbacks.append(tlog.gc_callback)
         ticker = Ticker(loop, PERIOD_S, on_tick, mode=ticker_mode)
         ticker.start()
-        print(f"tcu-service: running on {bus.channel_info} ({node.controller.mode.kind}, "
+        print(f"tcu-service: running on {where} ({node.controller.mode.kind}, "
               f"ff_error={node.controller.ff_error:g}, "
               f"ticker={ticker.mode}, gc={gc_mode}{_sched_note()})", file=out, flush=True)
         if ready is not None:
@@ -353,10 +389,13 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 stats.frames_sent += 1
                 if writer is not None:
                     f.timestamp = time.time()
+                    f.is_rx = False
                     writer.on_message_received(f)
         except (can.CanError, OSError) as exc:
             if not failure:
                 failure.append(f"CAN bus failed: could not send the safe-state frames: {exc}")
+        if getattr(node, "diag", None) is not None:  # --- diagnostics: stop answering, flush the store
+            node.diag.close()
         for sig in handlers:
             loop.remove_signal_handler(sig)
         if notifier is not None:
@@ -386,7 +425,9 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     lat = stats.lateness.summary()
     lat_text = (f"tick lateness p50 {lat['p50_ms']:.3f} p99 {lat['p99_ms']:.3f} max {lat['max_ms']:.3f} ms"
                 if lat.get("n") else "no ticks")
+    rx = node.supervisor.counters()
     print(f"tcu-service: stopped after {stats.cycles} cycles, {stats.overruns} overruns, "
-          f"{stats.send_errors} send errors, {stats.frames_sent} frames sent, {lat_text}; "
-          f"safe-state frames sent", file=out, flush=True)
+          f"{stats.send_errors} send errors, {stats.frames_sent} frames sent, {stats.rx_frames} received "
+          f"({rx.e2e_errors} E2E errors, {rx.format_errors} in another format than the DBC's ignored), "
+          f"{lat_text}; safe-state frames sent", file=out, flush=True)
     return EXIT_OK

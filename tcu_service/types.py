@@ -1,4 +1,4 @@
-"""Value types of the TCU data flow (DESIGN §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
+"""Value types of the TCU data flow (docs/DESIGN.md §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
 
 All quantities are SI (rad/s, N·m, m/s, s) except actuator strokes in mm, which is what the CAN
 matrix carries. Both dataclasses are frozen: a snapshot is taken once per 10 ms cycle and never
@@ -62,7 +62,7 @@ class InputValidity:
         0 while valid; otherwise the time since the last *good* frame of the message — one that
         passed the length, CRC and range checks and whose counter was not REPEATED
         (:meth:`hevcan.supervision.MessageStatus.invalid_for_s`; ∞ if none ever arrived).
-        The 100 ms rule of DESIGN §4.2 compares this value: it runs while the message is silent,
+        The 100 ms rule of docs/DESIGN.md §4.2 compares this value: it runs while the message is silent,
         corrupted or frozen, not while intact frames arrive and the E2E_SM is still recovering.
     e2e_fault : bool
         Invalid although frames keep arriving (CRC / sequence / length / range errors), as
@@ -175,7 +175,7 @@ class TcuInputs:
 @fast_init
 @dataclass(frozen=True)
 class FaultFlags:
-    """One-bit faults of ``TCU_Status`` (DESIGN §4.2)."""
+    """One-bit faults of ``TCU_Status`` (docs/DESIGN.md §4.2)."""
 
     rx_timeout: bool = False
     e2e: bool = False
@@ -205,14 +205,16 @@ class TcuOutputs:
     # TCU_GearCmd
     shaft1_gear_target: int = 0
     shaft2_gear_target: int = 0
-    #: False while the engaged gears are unknown (TSS not valid during start-up waiting): then no
-    #: TCU_GearCmd is sent at all — there is no "no request" value, and any value would move the
-    #: synchronizers of a car that is already driving (N/N would drop it out of gear)
+    #: False while the engaged gears are unknown (TSS not valid during start-up waiting): then
+    #: TCU_GearCmd carries the DBC's HOLD value on both shafts (no request: keep the present
+    #: engagement) — any gear value would move the synchronizers of a car that is already
+    #: driving (N/N would drop it out of gear)
     gear_command_known: bool = True
     # TCU_Status
     faults: FaultFlags = field(default_factory=FaultFlags)
     cycle_overruns: int = 0
     e2e_error_count: int = 0
+    dtc_event_count: int = 0  # DTC events since start (the fault memory, tcu_service.diag)
     # TCU_ControlDebug
     slip_estimate_rad_s: float = 0.0
     slip_reference_rad_s: float = 0.0

@@ -216,7 +216,8 @@ def test_error_frames_and_loss(codec, coast, baseline) -> None:
     assert len(err) == 100
     assert not [1 for k, n, m in got if not m.is_error_frame and inwin(k, 0.3, 0.1)]
     sup = RxSupervisor(codec, ["EMS_Engine"])
-    assert sup.on_message(err[0], 0.3) is FrameVerdict.UNKNOWN_ID
+    # an error frame is no message of the DBC: ignored and counted as a wrong frame format
+    assert sup.on_message(err[0], 0.3) is FrameVerdict.WRONG_FORMAT
 
 
 def test_bus_off_drops_everything_marks_errors_and_raises(codec, coast) -> None:
@@ -310,13 +311,13 @@ def test_measured_figures(results) -> None:
     r = results
     assert r["own_tx_id"].reaction_time_s <= 0.010
     assert r["silence_esc"].reaction_time_s <= 0.110
-    assert r["drop_3"].extra["invalid_at_cycle"] in (2, 3, 4)  # 3 ± 1 (DESIGN §4.1)
+    assert r["drop_3"].extra["invalid_at_cycle"] in (2, 3, 4)  # 3 ± 1 (docs/DESIGN.md §4.1)
     assert r["spoof_wheels"].frames_used > 0  # valid E2E: only plausibility can stop it
     # one wheel spoofed: only the per-wheel check sees it (the mean moves by 0.8 m/s < 2 m/s)
     one = r["spoof_one_wheel"]
     assert one.frames_used > 0 and one.reaction_time_s <= 0.050 and "wheel vs shaft" in one.safe_reason
     assert r["flood_max"].frames_injected >= 1900 and r["flood_max"].frames_used == 0
-    assert r["unknown_ids"].extra["unknown_ignored"] >= 2037
+    assert r["unknown_ids"].extra["unknown_ignored"] >= 2034  # 2048 − 6 RX − 5 TX − 3 diagnostic IDs
     assert r["bus_off"].extra["resync_s"] <= 0.06
     # intact copies keep the stale clock fresh: only the 1 s not-VALID backstop latches
     assert 0.9 <= r["rate_2x_persistent"].reaction_time_s <= 1.1

@@ -39,7 +39,7 @@ def test_model_matches_design_section_2_2():
     np.testing.assert_allclose(m.A, A)
     np.testing.assert_allclose(m.B, B)
     np.testing.assert_allclose(m.E, E)
-    # shaft mode ≈ 75 rad/s while slipping (DESIGN §2.3)
+    # shaft mode ≈ 75 rad/s while slipping (docs/DESIGN.md §2.3)
     wn = np.sqrt(k * s)
     assert 70 < wn < 80
 
@@ -116,7 +116,7 @@ def test_crossovers(d12):
     cr = crossover_frequencies(d12)
     assert 12.0 < cr["slip"] < 30.0
     assert 4.0 < cr["torque"] < 15.0
-    # the W1 torque-loop target (17.5 rad/s) is chosen so the realised crossover is the seed's
+    # the W1 torque-loop target (17.5 rad/s) is chosen so the realised crossover is the paper's
     # 10 rad/s (W1 at 10 rad/s realised only 6 rad/s); 2→3 the same
     assert cr["torque"] == pytest.approx(10.0, abs=0.5)
     cr23 = crossover_frequencies(design_inertia_controller(NOMINAL, 2, 3))
@@ -164,9 +164,11 @@ def test_tcu_service_design_command_reports_and_rejects_bad_usage(tmp_path, caps
     assert tcu_service_main(["design", "--shift", "4-5", "--json", str(jf)]) == 0
     assert json.loads(jf.read_text())["shift"] == "4-5"
     capsys.readouterr()
-    assert tcu_service_main(["design", "--shift", "1-3"]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse: usage line + one error line, exit 2
+        tcu_service_main(["design", "--shift", "1-3"])
+    assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert "invalid shift" in err and len(err.strip().splitlines()) == 1
+    assert "invalid shift" in err.strip().splitlines()[-1] and "Traceback" not in err
     assert tcu_service_main(["design", "--all", "--shift", "2-3"]) == 2
     assert tcu_service_main(["design", "--out-dir", str(tmp_path)]) == 2
     assert "--all" in capsys.readouterr().err

@@ -11,6 +11,7 @@ import time
 import can
 import pytest
 
+from hevcan.codec import CanCodec
 from tcu_service.cli import build_parser, main
 from tcu_service.types import ShiftPhase
 
@@ -38,13 +39,13 @@ def test_bad_usage_exits_2(args, capsys):
     assert e.value.code == 2
 
 
-def test_bus_that_cannot_open_is_one_line_and_exit_2():
+def test_bus_that_cannot_open_is_one_line_and_exit_3():
     p = _run(["run", "--interface", "udp_multicast", "--channel", "239.0.0.1"])
-    assert p.returncode == 2
+    assert p.returncode == 3
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("tcu-service: error:") and "ff11" in lines[0]
     p = _run(["run", "--interface", "nosuchbus"])
-    assert p.returncode == 2 and "unknown CAN interface" in p.stderr
+    assert p.returncode == 3 and "unknown CAN interface" in p.stderr
 
 
 @pytest.mark.realtime
@@ -55,10 +56,13 @@ def test_duration_run_exits_0(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "safe-state frames sent" in p.stderr
     frames = list(can.LogReader(str(log)))
-    # alone on the bus the TCU waits: four frames per 10 ms cycle for 0.3 s from the first tick,
-    # and no TCU_GearCmd at all (the engaged gears are unknown without TSS_Shafts)
-    assert len(frames) >= 4 * 30
-    assert 0x120 not in {f.arbitration_id for f in frames}
+    # alone on the bus the TCU waits: five frames per 10 ms cycle for 0.3 s from the first tick;
+    # TCU_GearCmd stays cyclic and says HOLD (the engaged gears are unknown without TSS_Shafts)
+    assert len(frames) >= 5 * 30
+    gear = [f for f in frames if f.arbitration_id == 0x120]
+    assert len(gear) >= 30
+    assert {(v["Shaft1GearTarget"], v["Shaft2GearTarget"]) for v in
+            (CanCodec().decode(0x120, f.data) for f in gear)} == {(7, 7)}
 
 
 @pytest.mark.realtime

@@ -22,6 +22,7 @@ import can
 
 from hevcan.codec import CanCodec, MessageSpec
 
+from ..errors import FaultError
 from ..plantcan import TX_MESSAGES, TX_MESSAGES_BY_NODE
 from ..sensors import SENSOR_NAMES
 
@@ -38,11 +39,6 @@ POLL_STEP_S = 0.001  # FaultKind.poll is called once per emulator millisecond
 LAYER_BUS = "bus"
 LAYER_PLANT = "plant"
 LAYER_TCU = "tcu"
-
-
-class FaultError(ValueError):
-    """A fault entry is malformed (unknown kind, target or parameter, wrong type)."""
-
 
 
 # ----------------------------------------------------------------------------------------------
