@@ -126,6 +126,16 @@ def test_bad_specs_are_one_clear_error(tmp_path, capsys, text, message) -> None:
     assert not out.exists()  # nothing ran, nothing written
 
 
+def test_bad_options_are_one_clear_error(spec_path, tmp_path, capsys) -> None:
+    for argv, message in ((["--retry-errors"], "--retry-errors goes with --resume"),
+                          (["--keep", "99"], "--keep: case 99 does not exist"),
+                          (["--scheduler", "localhost"], "--scheduler expects an address like tcp://HOST:PORT")):
+        assert _campaign(str(spec_path), "--out", str(tmp_path / "o"), *argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_value_the_scenario_rejects_is_a_spec_error() -> None:
     with pytest.raises(SpecError, match="scenario.initial_gear"):
         parse_spec(BASE + '"scenario.initial_gear" = { choice = [1, 9] }\n')

@@ -68,6 +68,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="cases per Dask task (default: the spec's, else automatic)")
     p.add_argument("--resume", action="store_true",
                    help="keep the rows already in DIR (same spec) and run only the missing cases")
+    p.add_argument("--retry-errors", action="store_true",
+                   help="with --resume: run the cases that raised again too (e.g. after fixing the environment)")
     p.add_argument("--keep", type=parse_case_ids, default=frozenset(), metavar="CASE_IDS",
                    help="write the simulate outputs (kpis.json, trace.csv, can.blf, shift.png) of these cases "
                         "into DIR/cases/<id>/, e.g. 3,7,10-12")
@@ -116,6 +118,8 @@ def _run(args: argparse.Namespace) -> int:
     scheduler = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
     if scheduler and not re.match(r"^[a-z]+://", scheduler):
         raise CampaignUsageError(f"--scheduler expects an address like tcp://HOST:PORT, got {scheduler!r}")
+    if args.retry_errors and not args.resume:
+        raise CampaignUsageError("--retry-errors goes with --resume")
     bad_keep = sorted(i for i in args.keep if i >= spec.cases)
     if bad_keep:
         raise CampaignUsageError(f"--keep: case {bad_keep[0]} does not exist (cases are 0..{spec.cases - 1})")
@@ -127,7 +131,7 @@ def _run(args: argparse.Namespace) -> int:
             raise CampaignUsageError(
                 f"--resume: {out / S.PARQUET} holds rows of a different spec ({meta.get('spec', '?')}); "
                 "use another --out or drop --resume")
-        rows = {r["case_id"]: r for r in old if r["case_id"] < spec.cases}
+        rows = {r["case_id"]: r for r in old if r["case_id"] < spec.cases and not (args.retry_errors and r["error"])}
     todo = [i for i in range(spec.cases) if i not in rows]
     cases = [draw_case(spec, i) for i in todo]
     out.mkdir(parents=True, exist_ok=True)

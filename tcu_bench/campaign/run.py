@@ -20,6 +20,7 @@ import os
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,7 +104,7 @@ def make_row(case: Case, kpis: dict[str, Any] | None, limits: Sequence[Limit], e
 
 def _kept_files(result) -> dict[str, bytes]:
     """The ``simulate`` output files of a run, as bytes (written by the client)."""
-    from ..cli import write_run_outputs
+    from ..subparsers.simulate import write_run_outputs
 
     with tempfile.TemporaryDirectory(prefix="tcu_campaign_keep_") as tmp:
         write_run_outputs(result, Path(tmp), "blf", plot=True)
@@ -220,8 +221,10 @@ def make_client(scheduler: str | None, workers: int | None):
     except ImportError:
         dashboard = None
     n = workers if workers else (os.cpu_count() or 1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=dashboard, silence_logs=logging.ERROR)
+    with warnings.catch_warnings():  # "Port 8787 is already in use ... on port N instead": the link is printed
+        warnings.filterwarnings("ignore", message=r"Port \d+ is already in use", category=UserWarning)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=dashboard, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
