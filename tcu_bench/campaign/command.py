@@ -14,6 +14,7 @@ from typing import Any
 from hevcan.cliutil import EXIT_FAILED as EXIT_FAIL
 from hevcan.cliutil import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from tcu_bench.errors import BenchError
+
 CHECKPOINT_S = 10.0
 
 
