@@ -497,7 +497,8 @@ def default_cases() -> list[AttackCase]:
     from tcu_service.node import TcuNode  # noqa: F401 - import cost outside the case timing
 
     codec = CanCodec()
-    rx_and_tx = [codec.spec(n).frame_id for n in ("HCU_Request", EMS, MCU, ESC, CAS, TSS)] + list(codec.ids_sent_by("TCU"))
+    rx_and_tx = ([codec.spec(n).frame_id for n in ("HCU_Request", EMS, MCU, ESC, CAS, TSS)] + list(codec.ids_sent_by("TCU"))
+                 + [s.frame_id for s in codec.diagnostic_specs])  # UDS request/response IDs are the TCU's too
     D = 0.010
     cases = [
         AttackCase("bit_flip_1", "1 random bit flipped in every ESC_WheelSpeeds frame for 30 ms (CRC left wrong)",
@@ -509,7 +510,7 @@ def default_cases() -> list[AttackCase]:
         AttackCase("dlc_mismatch", "EMS_Engine sent with DLC 7 for 30 ms",
                    (F("bad_length", EMS, T0, 0.03, length=7),), "rejected (length), FaultE2E, no SAFE_STATE",
                    e2e_or_timeout, T0, 0.04, watch=(EMS,), must_not_safe=True),
-        AttackCase("unknown_ids", "every 11-bit ID not in the TCU's RX/TX list, once, at 0.3 s (2037 frames)",
+        AttackCase("unknown_ids", "every 11-bit ID not in the TCU's RX/TX list (diagnostic IDs included), once, at 0.3 s (2034 frames)",
                    (), "ignored (UNKNOWN_ID), no fault bit, no SAFE_STATE", lambda v: True, T0, 0.0,
                    inject=_unknown_id_injector(rx_and_tx, T0), must_not_safe=True, check=_no_flags_check),
         AttackCase("drop_1", "1 TSS_Shafts frame dropped", (F("drop", TSS, T0, 1 * D),),

@@ -316,7 +316,7 @@ def test_measured_figures(results) -> None:
     one = r["spoof_one_wheel"]
     assert one.frames_used > 0 and one.reaction_time_s <= 0.050 and "wheel vs shaft" in one.safe_reason
     assert r["flood_max"].frames_injected >= 1900 and r["flood_max"].frames_used == 0
-    assert r["unknown_ids"].extra["unknown_ignored"] >= 2037
+    assert r["unknown_ids"].extra["unknown_ignored"] >= 2034  # 2048 − 6 RX − 5 TX − 3 diagnostic IDs
     assert r["bus_off"].extra["resync_s"] <= 0.06
     # intact copies keep the stale clock fresh: only the 1 s not-VALID backstop latches
     assert 0.9 <= r["rate_2x_persistent"].reaction_time_s <= 1.1
