@@ -318,3 +318,50 @@ async def test_corrupt_store_starts_empty_with_memory_lost(warm, virtual_channel
     assert confirmed == [lost]
     assert len(rig.log.getvalue().splitlines()) == 1 and "fault memory lost" in rig.log.getvalue()
     assert len(list(tmp_path.glob("dtc.json.corrupt-*"))) == 1
+
+
+@pytest.mark.asyncio
+async def test_tcu_diag_cli_tables_and_one_line_errors(warm, virtual_channel, tmp_path, capsys):
+    from tcu_diag.cli import main
+
+    def cli(*args):
+        out = io.StringIO()
+        rc = main(["--interface", "virtual", "--channel", virtual_channel, "--timeout", "1.0", *args], out=out)
+        return rc, out.getvalue()
+
+    codec = CanCodec()
+    async with DiagRig(virtual_channel, tmp_path / "dtc.json", car=standstill_car(codec),
+                       vin="WVWZZZ1KZAW000001") as rig:
+        await rig.car.wait_for(lambda: rig.car.tcu.status.get("CurrentGear") == 0, 2.0, "neutral")
+        info = await asyncio.wait_for(asyncio.to_thread(cli, "info"), 30)
+        did = await asyncio.wait_for(asyncio.to_thread(cli, "read-did", "FD02"), 30)
+        rig.car.skip.add("TSS_Shafts")
+        await rig.car.wait_for(lambda: rig.hook.memory.status(ids.DTC_BY_KEY["lost_tss"].code) & CDTC, 3.0, "TSS lost")
+        dtcs = await asyncio.wait_for(asyncio.to_thread(cli, "read-dtc", "--mask", "0x08"), 30)
+        snap = await asyncio.wait_for(asyncio.to_thread(cli, "snapshot", "U1103-87"), 30)
+        refused = await asyncio.wait_for(asyncio.to_thread(cli, "routine", "clutch-test", "1"), 30)
+        cleared = await asyncio.wait_for(asyncio.to_thread(cli, "clear-dtc"), 30)
+    err = capsys.readouterr().err
+    assert info[0] == 0 and "F190" in info[1] and "WVWZZZ1KZAW000001" in info[1] and "HEVDCT-TCU-01" in info[1]
+    assert did[0] == 0 and "shifts_1_2 0" in did[1]
+    assert dtcs[0] == 0 and "U1103-87" in dtcs[1] and "CDTC" in dtcs[1]
+    assert snap[0] == 0 and "0x0F0 TSS_Shafts" in snap[1] and "Shaft1Gear=0" in snap[1] and "vehicle speed" in snap[1]
+    assert refused[0] == 1 and "NRC 0x22" in err  # TSS invalid → conditions not correct
+    assert cleared[0] == 0
+    lines = [ln for ln in err.splitlines() if ln.startswith("tcu-diag:")]
+    assert len(lines) == 1
+    rc, _ = await asyncio.to_thread(lambda: (main(["--interface", "virtual", "--channel", virtual_channel + "-none",
+                                                   "--timeout", "0.1", "info"], out=io.StringIO()), None))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "0x7E1" in err[0] and "0x7E9" in err[0] and "no response" in err[0]
+
+
+def test_tcu_service_diagnostic_options(capsys):
+    from tcu_service.cli import build_parser, main
+
+    args = build_parser().parse_args(["run", "--dtc-store", "x.json", "--vin", "WVWZZZ1KZAW000001",
+                                      "--diag-secret", "s3cret"])
+    assert (args.dtc_store, args.vin, args.diag_secret, args.no_diag) == ("x.json", "WVWZZZ1KZAW000001", "s3cret", False)
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--vin", "TOO-SHORT"])
+    assert e.value.code == 2 and "not a VIN" in capsys.readouterr().err
