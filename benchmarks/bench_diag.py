@@ -12,9 +12,15 @@ own tick lateness (:class:`tcu_service.ticker.LatenessStats`) is collected per p
 The tester shares the process (GIL) with the TCU here: a worst case compared with a tester on
 another machine or process, where only the bus traffic and the server's work remain.
 
+``--processes``: the realistic set-up instead — ``tcu-service run`` and a tester *process*
+(a udsoncan loop, same requests, back to back) over ``udp_multicast`` inside a private network
+namespace (:func:`tcu_bench.netns.netns_command`). Each phase is one ``tcu-service run
+--duration S`` (no rest bus: the 10 ms tick runs all the same); its exit line reports the tick
+lateness p50/p99/max; phases alternate without and with the tester.
+
 Usage::
 
-    python benchmarks/bench_diag.py [--phase-s 10] [--rounds 2] [--json FILE]
+    python benchmarks/bench_diag.py [--phase-s 10] [--rounds 2] [--processes] [--json FILE]
 """
 
 from __future__ import annotations
@@ -143,13 +149,89 @@ async def main(args: argparse.Namespace) -> dict:
     return result
 
 
+TESTER_LOOP = r"""
+import sys, time, can
+from hevcan.diag import ids
+from tcu_diag.client import DiagClient
+group, seconds = sys.argv[1], float(sys.argv[2])
+bus = can.Bus(interface="udp_multicast", channel=group)
+n = errors = 0
+deadline = time.monotonic() + seconds
+with DiagClient(bus, timeout_s=1.0) as c:
+    while time.monotonic() < deadline:
+        try:
+            c.read_data_by_identifier(list(ids.IDENTIFICATION_DIDS)); c.get_supported_dtc()
+            c.get_dtc_by_status_mask(0x2F); c.tester_present(); n += 4
+        except Exception:
+            errors += 1
+bus.shutdown()
+print(f"TESTER {n} {errors}")
+"""
+
+DRIVER = r"""
+import re, subprocess, sys, time, json, os, signal, tempfile
+group, phase_s, rounds, tester_code = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+store = os.path.join(tempfile.mkdtemp(), "dtc.json")
+res = {"idle": [], "tester": []}
+for _ in range(rounds):
+    for name in ("idle", "tester"):
+        tcu = subprocess.Popen([sys.executable, "-m", "tcu_service", "run", "--interface", "udp_multicast",
+                                "--channel", group, "--dtc-store", store, "--duration", str(phase_s + 4)],
+                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+        line = ""
+        while "running on" not in line and tcu.poll() is None:
+            line = tcu.stderr.readline()
+        tester = None
+        if name == "tester":
+            tester = subprocess.Popen([sys.executable, "-c", tester_code, group, str(phase_s + 8)],
+                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            _, err = tcu.communicate(timeout=phase_s + 120)
+        except subprocess.TimeoutExpired:
+            os.kill(tcu.pid, signal.SIGKILL); _, err = tcu.communicate()
+        entry = {"line": err.strip().splitlines()[-1] if err.strip() else ""}
+        m = re.search(r"p50 ([0-9.]+) p99 ([0-9.]+) max ([0-9.]+) ms", entry["line"])
+        m2 = re.search(r"(\d+) overruns", entry["line"])
+        if m:
+            entry.update(p50_ms=float(m.group(1)), p99_ms=float(m.group(2)), max_ms=float(m.group(3)),
+                         overruns=int(m2.group(1)) if m2 else None)
+        if tester is not None:
+            try:
+                out, _ = tester.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.kill(tester.pid, signal.SIGKILL); out, _ = tester.communicate()
+            entry["tester"] = out.strip()
+        res[name].append(entry)
+print("RESULT " + json.dumps(res))
+"""
+
+
+def main_processes(args: argparse.Namespace) -> dict:
+    import subprocess
+
+    from tcu_bench.netns import netns_command, netns_unavailable_reason
+
+    reason = netns_unavailable_reason()
+    if reason:
+        raise SystemExit(f"bench_diag: cannot make a private network namespace: {reason}")
+    r = subprocess.run(netns_command([sys.executable, "-c", DRIVER, "ff11::4843:5532", str(args.phase_s),
+                                      str(args.rounds), TESTER_LOOP]),
+                       capture_output=True, text=True, timeout=args.rounds * 2 * (args.phase_s + 200), cwd=REPO)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    if not lines:
+        raise SystemExit(f"bench_diag: no result ({r.returncode}): {r.stderr[-2000:]}")
+    return json.loads(lines[-1][len("RESULT "):])
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--phase-s", type=float, default=10.0)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--processes", action="store_true", help="TCU and tester as processes over udp_multicast "
+                                                              "in a private network namespace")
     a = ap.parse_args()
-    res = asyncio.run(main(a))
+    res = main_processes(a) if a.processes else asyncio.run(main(a))
     text = json.dumps(res, indent=2)
     print(text)
     if a.json:
