@@ -362,6 +362,7 @@ class DiagHook:
         self._pending_timers: list[asyncio.TimerHandle] = []
         self.responses_sent = 0
         self.pending_sent = 0
+        self.server_errors = 0
         self._save()
 
     # ------------------------------------------------------------------ store
@@ -560,7 +561,13 @@ class DiagHook:
 
     def _on_request(self, payload: bytes, functional: bool) -> None:
         assert self._clock is not None and self.transport is not None
-        result = self.server.handle(payload, self._clock(), functional)
+        try:
+            result = self.server.handle(payload, self._clock(), functional)
+        except Exception as exc:  # noqa: BLE001 - a server bug must not reach the TCU's loop
+            self.server_errors += 1
+            print(f"tcu-service: warning: diagnostic request {payload[:8].hex()} failed: {exc!r}",
+                  file=self.log, flush=True)
+            result = bytes((0x7F, payload[0], 0x10)) if payload else None  # generalReject
         if result is None:
             return
         if isinstance(result, Pending):
