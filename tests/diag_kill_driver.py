@@ -2,9 +2,9 @@
 
 ``python tests/diag_kill_driver.py STORE N SEED`` forks N children (the imports are paid once);
 each builds a :class:`tcu_service.diag.hook.DiagHook` on STORE (loading what the previous one
-left) and runs 10 ms-style cycles whose ESC input alternates valid / lost, so the fault memory
-changes — and the store is written — every cycle. The parent kills each child with SIGKILL after
-a random 5–120 ms, then loads the store: it must parse, be of the right schema and no
+left), reports once its start-up write is on disk, and runs 10 ms-style cycles whose ESC input
+alternates valid / lost, so the fault memory changes — and the store is written — every cycle.
+The parent kills each child with SIGKILL a random 0–40 ms after that report, then loads the store: it must parse, be of the right schema and no
 ``.corrupt-*`` backup may appear. Prints one JSON line: runs, failures, writes seen.
 """
 
@@ -14,6 +14,7 @@ import io
 import json
 import os
 import random
+import select
 import signal
 import sys
 import time
@@ -39,8 +40,10 @@ def _node():
                                  stuck={1: mon(), 2: mon()}))
 
 
-def child(path: Path) -> None:
+def child(path: Path, ready_fd: int) -> None:
     hook = DiagHook(path, log=io.StringIO())
+    hook.writer.flush()  # the start-up write is on disk: from here on every cycle writes
+    os.write(ready_fd, b"r")
     node, ok = _node(), valid_inputs()
     lost = replace(ok, wheels_validity=InputValidity(valid=False, ever_valid=True, stale_s=0.5))
     out = TcuOutputs(current_gear=1, target_gear=1)
@@ -58,13 +61,20 @@ def main() -> int:
     failures: list[str] = []
     cycles: list[int] = []
     for i in range(n):
+        r_fd, w_fd = os.pipe()
         pid = os.fork()
         if pid == 0:
             try:
-                child(path)
+                os.close(r_fd)
+                child(path, w_fd)
             finally:
                 os._exit(0)
-        time.sleep(rng.uniform(0.005, 0.120) + (0.3 if i == 0 else 0.0))
+        os.close(w_fd)
+        ready, _, _ = select.select([r_fd], [], [], 30.0)
+        os.close(r_fd)
+        if not ready:
+            failures.append(f"run {i}: the child did not start writing within 30 s")
+        time.sleep(rng.uniform(0.0, 0.040))  # while it writes a new store every cycle
         os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
         if not path.exists():

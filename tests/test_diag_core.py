@@ -117,7 +117,7 @@ def test_atomic_write_leaves_no_temporary_and_loads(tmp_path) -> None:
     path = tmp_path / "sub" / "dtc.json"
     store.write_atomic(path, b'{"schema": 1, "memory": {}}')
     assert path.read_bytes() == b'{"schema": 1, "memory": {}}'
-    assert not (tmp_path / "sub" / "dtc.json.tmp").exists()
+    assert not list((tmp_path / "sub").glob("*.tmp"))
     assert store.load(path).data == {"schema": 1, "memory": {}}
 
 

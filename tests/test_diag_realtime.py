@@ -34,10 +34,8 @@ def test_kill_9_during_store_writes_100_times_store_always_loads(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["failures"] == [] and summary["backups"] == []
-    assert summary["loaded"] >= 90  # (a child killed before its first write leaves the previous file)
-    # each child that got its start-up write on disk advanced the operation cycle: the kills land
-    # before, during and after writes (the figure varies with the machine load)
-    assert summary["last_operation_cycle"] >= 10
+    assert summary["loaded"] == 100
+    assert summary["last_operation_cycle"] == 100  # every child's start-up write was on disk before its kill
 
 
 def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> None:

@@ -3,7 +3,7 @@
 Content: the fault memory (:class:`tcu_service.diag.memory.FaultMemory`), the security-access
 attempt counter, the VIN written by 0x2E and the shift counters.
 
-* Write: ``PATH.tmp`` is written and ``fsync``-ed, then ``os.replace``-d onto ``PATH`` and the
+* Write: ``PATH.<pid>.tmp`` is written and ``fsync``-ed, then ``os.replace``-d onto ``PATH`` and the
   directory is ``fsync``-ed. A ``kill -9`` at any instant leaves the old or the new file, never a
   mix (rename is atomic on POSIX file systems).
 * :class:`StoreWriter` runs the writes in one background thread: the tick only hands over a
@@ -37,7 +37,7 @@ def default_store_path() -> Path:
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically and durably (tmp + fsync + rename + dir fsync)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # per process: two TCUs on one store stay whole
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     try:
         view = memoryview(data)
@@ -63,8 +63,22 @@ class LoadResult:
     message: str = ""
 
 
+def _remove_stale_temporaries(path: Path) -> None:
+    """Delete ``PATH.<pid>.tmp`` left by writers that died (``kill -9`` between write and rename)."""
+    for tmp in path.parent.glob(path.name + ".*.tmp"):
+        try:
+            pid = int(tmp.name[len(path.name) + 1:-4])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except (ValueError, PermissionError, OSError):
+            pass
+
+
 def load(path: Path) -> LoadResult:
     """Read the store; on a corrupt/unreadable file move it aside (see module docstring)."""
+    if path.parent.is_dir():
+        _remove_stale_temporaries(path)
     if not path.exists():
         return LoadResult(None)
     try:
