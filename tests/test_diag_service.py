@@ -170,12 +170,14 @@ async def test_dtc_lifecycle_freeze_frame_restart_clear(warm, virtual_channel, t
 
         def check_and_clear(c):
             before = dtc_status(c, ESC_LOST)
+            snap = c.get_dtc_snapshot_by_dtc_number(ESC_LOST, record_number=1).service_data.dtcs[0].snapshots
             c.clear_dtc(0xFFFFFF)
             after = dtc_status(c, ESC_LOST)
-            return before, after
+            return before, {s.did: s.data for s in snap}, after
 
-        before, after = await rig2.tester(check_and_clear)
-    assert before & CDTC and not before & TF
+        before, snap2, after = await rig2.tester(check_and_clear)
+    assert before & CDTC  # still confirmed after the restart ...
+    assert snap2[ids.DID_SNAP_TIME]["operation_cycle"] == 1  # ... with the freeze frame of the first run
     assert after & (CDTC | PDTC | TF) == 0
 
     async with DiagRig(virtual_channel, path) as rig3:
