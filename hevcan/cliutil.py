@@ -150,7 +150,7 @@ def run_main(prog: str, main: Callable[[Sequence[str] | None], int], argv: Seque
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_PIPE
-    except bus_errors as exc:  # type: ignore[misc]
+    except bus_errors as exc:
         _print_error(prog, str(exc))
         return EXIT_BUS
 

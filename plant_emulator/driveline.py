@@ -45,6 +45,7 @@ blocking under load (a gear disengages whatever the torque), clutch drag when op
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 from .actuators import ClutchActuator, TorqueActuator, friction_coefficient
@@ -530,7 +531,7 @@ class Plant:
         self._cur_topo = None
 
     # --- one fixed step of the mechanics ---------------------------------------------------
-    def _solve(self, topo: _Topo, tq: list[float], h: float):
+    def _solve(self, topo: _Topo, tq: Sequence[float], h: float):
         """Advance speeds by ``h`` in ``topo`` with node torques ``tq`` (not applied).
 
         Returns (new cluster speeds [4], new ω_w, T_o of the step, required torques of the
@@ -787,10 +788,10 @@ class Plant:
                 req2 = treq
         # apply
         ww_new = ww_p + topo.h_jv * t_o
-        root, r = topo.root, topo.r
-        w0n = r[0] * new[root[0]]
-        w1n = r[1] * new[root[1]]
-        w2n = r[2] * new[root[2]]
+        roots, r = topo.root, topo.r
+        w0n = r[0] * new[roots[0]]
+        w1n = r[1] * new[roots[1]]
+        w2n = r[2] * new[roots[2]]
         self._work_in += t_in * (0.5 * (w[0] + w0n)) * h
         self._road += t_load * 0.5 * (ww + ww_new) * h
         d1 = wo_new - ww_new

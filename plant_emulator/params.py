@@ -12,6 +12,7 @@ temperatures in °C, ``_rpm``/``_kmh`` for sensor noise in CAN units).
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -118,25 +119,26 @@ class PlantParams:
         ``ValueError`` for a value of the wrong type.
         """
         types = {f.name: type(getattr(self, f.name)) for f in dataclasses.fields(self)}
-        changes: dict[str, object] = {}
+        changes: dict[str, Any] = {}
+        value: Any
         for key, value in overrides.items():
             if key not in types:
                 raise KeyError(f"unknown plant parameter {key!r}; valid: {', '.join(sorted(types))}")
             want = types[key]
             try:
                 if want is tuple:
-                    seq = value.split(",") if isinstance(value, str) else list(value)  # type: ignore[union-attr]
-                    coerced: object = tuple(float(v) for v in seq)
-                    if len(coerced) != len(getattr(self, key)):  # type: ignore[arg-type]
+                    seq = value.split(",") if isinstance(value, str) else list(value)
+                    coerced: Any = tuple(float(v) for v in seq)
+                    if len(coerced) != len(getattr(self, key)):
                         raise ValueError("wrong length")
                 elif want is int:
                     if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
                         raise ValueError("not an integer")
-                    coerced = int(value)  # type: ignore[arg-type]
+                    coerced = int(value)
                 else:
                     if isinstance(value, bool):
                         raise ValueError("not a number")
-                    coerced = float(value)  # type: ignore[arg-type]
+                    coerced = float(value)
             except (TypeError, ValueError) as exc:
                 raise ValueError(
                     f"plant parameter {key!r} expects {want.__name__}, got {value!r} ({exc})"

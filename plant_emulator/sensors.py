@@ -134,7 +134,7 @@ class SensorModel:
                 for name, (kind, value) in self._faults.items():
                     i = _INDEX[name]
                     if kind == "offset":
-                        out[i] = out[i] + value  # type: ignore[operator]
+                        out[i] = out[i] + value
                     else:
                         if name not in self._stuck_value:
                             self._stuck_value[name] = out[i]  # freeze at the first reading

@@ -109,9 +109,11 @@ def run(args: argparse.Namespace) -> int:
         from tcu_service.diag.hook import DiagHook
         from tcu_service.node import TcuNode
 
-        secret = config.diag_secret.encode("utf-8") if config.diag_secret else None
         try:
-            hook = DiagHook(config.dtc_store, vin=config.vin or "", **({"secret": secret} if secret else {}))
+            if config.diag_secret:
+                hook = DiagHook(config.dtc_store, vin=config.vin or "", secret=config.diag_secret.encode("utf-8"))
+            else:
+                hook = DiagHook(config.dtc_store, vin=config.vin or "")
         except OSError as exc:
             raise UsageError(f"cannot use the diagnostic store: {exc}; choose another --dtc-store") from None
         try:
