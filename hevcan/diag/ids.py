@@ -222,6 +222,7 @@ def udsoncan_client_config(timeout_s: float = 0.150) -> dict:
         "input_output": {},
         "request_timeout": None,
         "p2_timeout": timeout_s,
+        "use_server_timing": False,  # keep our P2 (a loaded tester/bus needs more than the server's 50 ms)
         "p2_star_timeout": 5.5,
         "dtc_snapshot_did_size": 2,
         "standard_version": 2020,
