@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from tcu_service.calibration import NOMINAL
 from tcu_design.design import design_inertia_controller
+from tcu_service.calibration import NOMINAL
 from tcu_service.control.designfile import load_design
 from tcu_service.control.inertia import InertiaPhaseControl
 from tcu_service.control.observer import OutputTorqueObserver

@@ -40,6 +40,8 @@ import can
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
+from tcu_helpers import CarOnBus  # noqa: E402
+
 from hevcan.codec import CanCodec  # noqa: E402
 from hevcan.diag import ids  # noqa: E402
 from tcu_diag.client import DiagClient  # noqa: E402
@@ -47,7 +49,6 @@ from tcu_service.diag.hook import DiagHook  # noqa: E402
 from tcu_service.node import TcuNode  # noqa: E402
 from tcu_service.service import ServiceStats, run_service  # noqa: E402
 from tcu_service.ticker import LatenessStats  # noqa: E402
-from tcu_helpers import CarOnBus  # noqa: E402
 
 
 def tester(channel: str, active: threading.Event, done: threading.Event, counts: dict) -> None:

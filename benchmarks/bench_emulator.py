@@ -17,11 +17,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hevcan.codec import CanCodec, E2ETransmitter  # noqa: E402
 from plant_emulator.driveline import InitialState, Plant, PlantInputs  # noqa: E402
 from plant_emulator.emulator import Emulator  # noqa: E402
 from plant_emulator.scenario import load_scenario  # noqa: E402
 from plant_emulator.service import trace_row  # noqa: E402
-from hevcan.codec import CanCodec, E2ETransmitter  # noqa: E402
 
 TCU_VALUES = {
     "TCU_MotorTorqueReq": {"MotorTorqueRequest": -10.0, "TorqueInterventionActive": 1},

@@ -41,9 +41,9 @@ import time
 
 import can
 
+from hevcan.codec import CanCodec
 from plant_emulator.emulator import Emulator
 from plant_emulator.scenario import load_scenario
-from hevcan.codec import CanCodec
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Ticker
 

@@ -17,8 +17,8 @@ The sending side (sensor values → frame values) is in :mod:`plant_emulator.pla
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Callable, Mapping
 
 from hevcan.supervision import MessageStatus
 

@@ -12,10 +12,10 @@ temperatures in °C, ``_rpm``/``_kmh`` for sensor noise in CAN units).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 GEAR_COUNT = 6
 

@@ -11,11 +11,11 @@ RX: ``parse_<message>()`` turns the decoded values of a TCU frame (as published 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 from hevcan.codec import CanCodec
-from hevcan.messages import GEAR_TARGET_HOLD
+from hevcan.messages import GEAR_TARGET_HOLD as GEAR_TARGET_HOLD  # re-exported for the ECUs
 
 from .driveline import PlantTruth
 from .sensors import SensorReadings

@@ -11,8 +11,9 @@ come from the DBC.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from hevcan import messages as M
 from hevcan.codec import CanCodec

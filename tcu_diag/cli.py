@@ -13,7 +13,6 @@ import time
 
 import udsoncan
 from udsoncan import exceptions as uds_exc
-from udsoncan.services import RoutineControl
 
 from hevcan.busfactory import BusOpenError, open_bus
 from hevcan.codec import CanCodec

@@ -19,7 +19,6 @@ from udsoncan.connections import PythonIsoTpConnection
 from hevcan.diag import ids
 from hevcan.diag.transport import IsoTpConfig, client_stack
 
-
 # udsoncan/can-isotp log every failure themselves; the CLI reports them in one line instead
 for _name in ("UdsClient", "Connection", "isotp"):
     logging.getLogger(_name).addHandler(logging.NullHandler())

@@ -9,10 +9,10 @@ OK ones (the supervisor only publishes OK frames).
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
-from tcu_service.calibration import NOMINAL, Calibration
 from hevcan.supervision import MessageStatus, RxSupervisor
+from tcu_service.calibration import NOMINAL, Calibration
 from tcu_service.types import INVALID, VALID, InputValidity, TcuInputs
 
 HCU_REQUEST = "HCU_Request"

@@ -19,13 +19,13 @@ from dataclasses import replace
 import can
 
 from hevcan import messages
+from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.supervision import FrameVerdict, RxSupervisor
 from tcu_service import carstate, tcucan
 from tcu_service.calibration import NOMINAL, Calibration
-from hevcan.codec import CanCodec, E2ETransmitter
 from tcu_service.core import TcuController
 from tcu_service.guard import OutputGuard
 from tcu_service.monitors import TcuMonitors
-from hevcan.supervision import FrameVerdict, RxSupervisor
 from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
 
 _CHECK_FAILURES = frozenset({FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR,

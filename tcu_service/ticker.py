@@ -30,8 +30,8 @@ import os
 import struct
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 __all__ = ["Tick", "Ticker", "timerfd_available", "LatenessStats"]
 

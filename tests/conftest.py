@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 import can
 import pytest

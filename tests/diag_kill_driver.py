@@ -25,6 +25,7 @@ from types import SimpleNamespace
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from tcu_helpers import valid_inputs  # noqa: E402
+
 from tcu_service.diag import store  # noqa: E402
 from tcu_service.diag.hook import DiagHook  # noqa: E402
 from tcu_service.diag.memory import FaultMemory  # noqa: E402

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import can
 
-from tcu_service.calibration import NOMINAL
 from hevcan.codec import CanCodec, E2ETransmitter
 from hevcan.messages import GEAR_TARGET_HOLD
+from tcu_service.calibration import NOMINAL
 from tcu_service.types import InputValidity, TcuInputs
 
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
@@ -260,6 +260,6 @@ class CarOnBus:
 
         try:
             return await asyncio.wait_for(_poll(), timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}; last TCU status "
                                  f"{self.tcu.status}") from None

@@ -16,11 +16,18 @@ import math
 import can
 import pytest
 
-from plant_emulator.faults import ATTACK_CHANNEL, MAX_FRAME_RATE_HZ, is_attack_frame
-from plant_emulator.emulator import Emulator
-from plant_emulator.faults import FAULT_KINDS, Fault, FaultError, FaultSchedule
-from plant_emulator.scenario import load_scenario
 from hevcan.supervision import FrameVerdict, RxSupervisor
+from plant_emulator.emulator import Emulator
+from plant_emulator.faults import (
+    ATTACK_CHANNEL,
+    FAULT_KINDS,
+    MAX_FRAME_RATE_HZ,
+    Fault,
+    FaultError,
+    FaultSchedule,
+    is_attack_frame,
+)
+from plant_emulator.scenario import load_scenario
 
 MS = 0.001
 START, DUR = 0.300, 0.200
@@ -413,13 +420,13 @@ def test_codec_load_errors_and_decode_fallback(tmp_path, codec) -> None:
     with pytest.raises(KeyError, match="not in the DBC"):
         codec.spec("Nope")
     # a short frame goes through cantools (no fast path): it raises, the supervisor copes (LENGTH_ERROR)
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017 - whatever cantools raises for a short frame
         codec.decode(0x0D0, bytes(3))
     assert codec.counter_of(bytes([0, 0x37])) == 7
 
 
 def test_supervision_corner_cases(codec, monkeypatch) -> None:
-    from hevcan.supervision import E2EStateMachine, E2ESmConfig, SmState
+    from hevcan.supervision import E2ESmConfig, E2EStateMachine, SmState
 
     sm = E2EStateMachine(E2ESmConfig())
     from hevcan.supervision import E2EProfileStatus

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import cantools
 import pytest
+from hevcan.dbc import dbc_path
 
 from hevcan.codec import CanCodec, DbcError, load_database
-from hevcan.dbc import dbc_path
 
 REPO = Path(__file__).resolve().parents[1]
 

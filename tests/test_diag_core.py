@@ -10,18 +10,15 @@ import time
 from pathlib import Path
 
 import pytest
-import udsoncan
+from tcu_helpers import valid_inputs
 from udsoncan import Response
 
 from hevcan.diag import ids
 from tcu_service.diag import store
 from tcu_service.diag.hook import DiagHook
-from tcu_service.diag.memory import (AGEING_CYCLES, CDTC, CLEARED_STATUS, PDTC, TF, TFSLC, TFTOC, TNCSLC,
-                                     TNCTOC, WIR, FaultMemory)
+from tcu_service.diag.memory import AGEING_CYCLES, CDTC, CLEARED_STATUS, PDTC, TF, TFSLC, TFTOC, TNCSLC, TNCTOC, WIR, FaultMemory
 from tcu_service.diag.server import Pending
 from tcu_service.types import ShiftPhase, TcuOutputs
-
-from tcu_helpers import valid_inputs
 
 NRC = Response.Code
 ESC_LOST = ids.DTC_BY_KEY["lost_esc"]
@@ -390,7 +387,7 @@ def test_100k_random_payloads_never_raise_and_get_correct_nrcs(hook) -> None:
     rng = random.Random(1234)
     sids = list(ALLOWED) + [0x11, 0x28, 0x85, 0x00, 0xFF, 0x3F]
     t = 1.0
-    for i in range(100_000):
+    for _ in range(100_000):
         n = rng.choice((1, 2, 3, 4, 5, 6, 7, 8, 20, rng.randint(1, 64)))
         sid = rng.choice(sids) if rng.random() < 0.9 else rng.randint(0, 255)
         if sid == 0x14 and rng.random() < 0.99:

@@ -13,6 +13,7 @@ from pathlib import Path
 import can
 import pytest
 import udsoncan
+from tcu_helpers import CarOnBus, KinematicCar
 from udsoncan import exceptions as uds_exc
 from udsoncan.services import DiagnosticSessionControl
 
@@ -25,8 +26,6 @@ from tcu_service.diag.memory import CDTC, PDTC, TF
 from tcu_service.node import TcuNode
 from tcu_service.service import ServiceStats, run_service
 from tcu_service.types import ShiftPhase
-
-from tcu_helpers import CarOnBus, KinematicCar
 
 EXTENDED = DiagnosticSessionControl.Session.extendedDiagnosticSession
 ESC_LOST = ids.DTC_BY_KEY["lost_esc"].code
@@ -53,7 +52,7 @@ class DiagRig:
         self.stop = asyncio.Event()
         self.stats = ServiceStats()
 
-    async def __aenter__(self) -> "DiagRig":
+    async def __aenter__(self) -> DiagRig:
         ready = asyncio.Event()
         self.svc = asyncio.create_task(run_service(None, None, bus=self.tcu_bus, node=self.node, stop_event=self.stop,
                                                    stats=self.stats, install_signal_handlers=False, ready=ready.set,

@@ -15,12 +15,12 @@ from pathlib import Path
 import can
 import pytest
 
+from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.supervision import FrameVerdict, RxSupervisor
 from plant_emulator import plantcan
 from plant_emulator.emulator import Emulator
 from plant_emulator.scenario import load_scenario
 from plant_emulator.service import TRACE_COLUMNS, run_emulator, trace_row
-from hevcan.codec import CanCodec, E2ETransmitter
-from hevcan.supervision import FrameVerdict, RxSupervisor
 
 DESIGN_6_3 = (
     "time_s shift_phase gear engine_speed_rad_s input_shaft1_speed_rad_s input_shaft2_speed_rad_s "

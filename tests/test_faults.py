@@ -11,6 +11,8 @@ import math
 import can
 import pytest
 
+from hevcan.codec import CanCodec
+from hevcan.supervision import FrameVerdict, RxSupervisor
 from plant_emulator import plantcan
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import (
@@ -24,8 +26,6 @@ from plant_emulator.faults import (
     register,
 )
 from plant_emulator.scenario import load_scenario
-from hevcan.codec import CanCodec
-from hevcan.supervision import FrameVerdict, RxSupervisor
 
 MS = 0.001
 START, DUR = 0.300, 0.200  # window [0.3, 0.5)

@@ -9,14 +9,13 @@ from __future__ import annotations
 import math
 
 import pytest
+from tcu_helpers import valid_inputs
 
 from plant_emulator.actuators import ClutchActuator
 from plant_emulator.params import PlantParams
 from tcu_service import monitors as M
 from tcu_service.calibration import NOMINAL
 from tcu_service.types import TcuOutputs
-
-from tcu_helpers import valid_inputs
 
 CYCLE = 0.010
 RATIOS = [NOMINAL.overall_ratio(g) for g in range(1, 7)]
@@ -282,8 +281,8 @@ def test_bundle_stuck_open_check_is_opt_in() -> None:
 # ----------------------------------------------------------------------------------- per wheel
 def test_carstate_delivers_all_four_wheels(codec, transmitter) -> None:
     """``TcuInputs.wheel_speeds_m_s`` carries FL, FR, RL, RR individually; the mean is unchanged."""
-    from tcu_service import carstate
     from hevcan.supervision import RxSupervisor
+    from tcu_service import carstate
 
     sup = RxSupervisor(codec, carstate.RX_MESSAGES)
     speeds = {"WheelSpeedFL": 36.0, "WheelSpeedFR": 18.0, "WheelSpeedRL": 9.0, "WheelSpeedRR": 0.0}

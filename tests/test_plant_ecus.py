@@ -8,12 +8,12 @@ import dataclasses
 import can
 import pytest
 
+from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.supervision import FrameVerdict, RxSupervisor
 from plant_emulator import plantcan
 from plant_emulator.ecus import COMMAND_TIMEOUT_S
 from plant_emulator.emulator import Emulator
 from plant_emulator.scenario import apply_overrides, load_scenario
-from hevcan.codec import CanCodec, E2ETransmitter
-from hevcan.supervision import FrameVerdict, RxSupervisor
 
 MS = 0.001
 

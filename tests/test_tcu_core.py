@@ -6,18 +6,17 @@ import dataclasses
 import math
 
 import pytest
+from tcu_helpers import KinematicCar, corrupt_crc, valid_inputs
 
+from hevcan.codec import CanCodec
+from hevcan.supervision import RxSupervisor
 from tcu_service import carstate
 from tcu_service.calibration import NOMINAL
-from hevcan.codec import CanCodec
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.core import TcuController
 from tcu_service.reactions import ReactionLadder
 from tcu_service.sequencer import refusal_reason
-from hevcan.supervision import RxSupervisor
 from tcu_service.types import INVALID, ControllerMode, InputValidity, ShiftPhase, TcuInputs
-
-from tcu_helpers import KinematicCar, corrupt_crc, valid_inputs
 
 TS = 0.01
 

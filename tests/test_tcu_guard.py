@@ -7,15 +7,14 @@ import dataclasses
 import math
 
 import pytest
+from tcu_helpers import decode_frames, valid_inputs
 
+from hevcan.codec import E2ETransmitter, EncodeRangeError
 from tcu_service import tcucan
 from tcu_service.calibration import NOMINAL
-from hevcan.codec import E2ETransmitter, EncodeRangeError
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.guard import OutputGuard
 from tcu_service.types import ShiftPhase, TcuOutputs
-
-from tcu_helpers import decode_frames, valid_inputs
 
 TS = 0.01
 CMAP = ClutchMap(NOMINAL.clutch)

@@ -14,13 +14,12 @@ import time
 import can
 import pytest
 from can.interfaces.virtual import VirtualBus
+from tcu_helpers import CarOnBus
 
 from hevcan.codec import E2ETransmitter
 from tcu_service.node import TcuNode
 from tcu_service.service import ServiceStats, run_service
 from tcu_service.types import ShiftPhase
-
-from tcu_helpers import CarOnBus
 
 SAFE = ShiftPhase.SAFE_STATE
 
@@ -62,7 +61,7 @@ class Rig:
         self.service_kw = service_kw
         self.rc: int | None = None
 
-    async def __aenter__(self) -> "Rig":
+    async def __aenter__(self) -> Rig:
         ready = asyncio.Event()
         self.svc_task = asyncio.create_task(run_service(
             None, None, bus=self.tcu_bus, node=self.node, stop_event=self.stop, stats=self.stats,

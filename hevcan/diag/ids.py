@@ -64,7 +64,7 @@ class ClutchTestResult:
                            _u16(self.final_mm / 0.005), _u16(self.duration_s * 1000), self.reason)
 
     @classmethod
-    def decode(cls, data: bytes) -> "ClutchTestResult":
+    def decode(cls, data: bytes) -> ClutchTestResult:
         s, c, p, f, d, r = struct.unpack(cls.FORMAT, bytes(data[:struct.calcsize(cls.FORMAT)]))
         return cls(s, c, p * 0.005, f * 0.005, d / 1000, r)
 

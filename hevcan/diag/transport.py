@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import asyncio
 import collections
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import can
 import isotp
@@ -68,7 +68,7 @@ class IsoTpConfig:
             raise ValueError(f"block_size must be 0..255, got {self.block_size}")
 
     @classmethod
-    def from_dbc(cls, codec: CanCodec | None = None, **kw) -> "IsoTpConfig":
+    def from_dbc(cls, codec: CanCodec | None = None, **kw) -> IsoTpConfig:
         """IDs from the DBC's diagnostic messages, the rest from ``kw``."""
         codec = codec or CanCodec()
         return cls(request_id=codec.diagnostic(messages.TCU_DIAG_REQUEST).frame_id,

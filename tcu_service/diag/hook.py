@@ -24,10 +24,11 @@ import functools
 import hashlib
 import math
 import sys
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
-from typing import Callable, Mapping, TextIO
+from typing import TextIO
 
 import can
 
@@ -613,7 +614,7 @@ class DiagHook:
         self.writer.close()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _frame_id(name: str) -> int:
     from hevcan.codec import CanCodec
 

@@ -29,8 +29,9 @@ snapshot DID → physical values (:data:`hevcan.diag.ids.SNAPSHOT_DIDS`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
 
 from hevcan.diag.ids import DTCS, DtcDef
 
@@ -58,7 +59,7 @@ class DtcRecord:
                 "snapshot": None if self.snapshot is None else {f"{k:04X}": v for k, v in self.snapshot.items()}}
 
     @classmethod
-    def from_json(cls, d: Mapping) -> "DtcRecord":
+    def from_json(cls, d: Mapping) -> DtcRecord:
         status = d["status"]
         if not isinstance(status, int) or not 0 <= status <= 0xFF:
             raise ValueError(f"bad status {status!r}")
@@ -87,7 +88,7 @@ class FaultMemory:
     # ------------------------------------------------------------------ operation cycle
     def start_operation_cycle(self) -> None:
         """Power-up: evaluate the previous cycle (pending, ageing, warning), start a new one."""
-        for code, r in self.records.items():
+        for r in self.records.values():
             completed = not r.status & TNCTOC
             failed = bool(r.status & TFTOC)
             if completed and not failed:

@@ -11,8 +11,9 @@ table of services, sessions, security and NRCs.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol
 
 from udsoncan import Response
 from udsoncan import services as svc

@@ -20,9 +20,10 @@ import json
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 STORE_SCHEMA = 1
 APP_DIR = "hev-dct-tcu"
