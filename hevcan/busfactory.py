@@ -33,7 +33,7 @@ def resolve_bus_config(interface: str | None, channel: str | None) -> dict[str, 
     config: dict[str, Any] = {}
     if interface is None or channel is None:
         try:
-            loaded = can.util.load_config()
+            loaded: dict[str, Any] = dict(can.util.load_config())
         except can.CanInterfaceNotImplementedError as exc:
             if interface is None and 'type "None"' not in str(exc):
                 raise BusOpenError(f"python-can configuration is invalid: {exc}; {SUPPORTED_HINT}") from exc

@@ -18,6 +18,7 @@ of the signal matrix (``specs``, ``names_sent_by``, ``spec``) and listed in ``di
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,12 +69,9 @@ class MessageSpec:
     is_extended: bool = False
     is_fd: bool = False
 
-    @property
+    @functools.cached_property
     def signal_names(self) -> frozenset[str]:
-        return self._signal_names
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_signal_names", frozenset(s.name for s in self.signals))
+        return frozenset(s.name for s in self.signals)
 
     @property
     def protected(self) -> bool:

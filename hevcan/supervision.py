@@ -289,7 +289,7 @@ class RxSupervisor:
         self.last_intrusion_id: int | None = None
 
     # ------------------------------------------------------------------ TX echo memory
-    def note_sent(self, frame_id: int, data: bytes) -> None:
+    def note_sent(self, frame_id: int, data: bytes | bytearray) -> None:
         """Remember a frame this node sent, so its loop-back echo is not taken for an intrusion."""
         memory = self._echoes.get(frame_id)
         if memory is not None:

@@ -95,8 +95,8 @@ class OutputGuard:
         return replace(out, phase=ShiftPhase.SAFE_STATE, motor_torque_request_nm=0.0, torque_intervention=False,
                        gear_command_known=inputs.shafts_validity.ever_valid,
                        clutch1_target_mm=0.0, clutch2_target_mm=0.0,
-                       shaft1_gear_target=_clip(int(inputs.shaft1_gear), 0, GEAR_COUNT),
-                       shaft2_gear_target=_clip(int(inputs.shaft2_gear), 0, GEAR_COUNT),
+                       shaft1_gear_target=int(_clip(int(inputs.shaft1_gear), 0, GEAR_COUNT)),
+                       shaft2_gear_target=int(_clip(int(inputs.shaft2_gear), 0, GEAR_COUNT)),
                        target_gear=out.current_gear, clutch1_torque_cmd_nm=0.0, clutch2_torque_cmd_nm=0.0)
 
     def apply(self, out: TcuOutputs, inputs: TcuInputs, t_s: float) -> TcuOutputs:
@@ -121,9 +121,9 @@ class OutputGuard:
         gears = {1: out.shaft1_gear_target, 2: out.shaft2_gear_target}
         gear_held = False
         for s in (1, 2):
-            g = _clip(int(gears[s]), 0, GEAR_COUNT)
+            g = int(_clip(int(gears[s]), 0, GEAR_COUNT))
             if g != measured[s] and (pos[s] > self.kiss_mm or inputs.clutch_position_mm(s) > self.kiss_mm):
-                g, gear_held = measured[s], True
+                g, gear_held = int(measured[s]), True
             gears[s] = g
         # --- tie-up prevention
         tieup = False

@@ -144,7 +144,7 @@ class TimingLog:
         self._id.append(arbitration_id)
         self._t.append(t_wall)
 
-    def mark(self, kind: str, t_mono: float, arbitration_id: int = -1, data: bytes | None = None) -> None:
+    def mark(self, kind: str, t_mono: float, arbitration_id: int = -1, data: bytes | bytearray | None = None) -> None:
         if data is not None:
             self._data.append(bytes(data))
         self._add(self.KINDS.index(kind), arbitration_id, t_mono + self.offset)
@@ -327,7 +327,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         if duration_s is not None and ticker is not None and tick.deadline_s - ticker.t0 >= duration_s - 1e-9:
             stop.set()  # duration counted from the first tick
 
-    handlers: list[int] = []
+    handlers: list[signal.Signals] = []
     previous_handler = loop.get_exception_handler()
     try:
         writer = _writer(log)

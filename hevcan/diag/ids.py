@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import udsoncan
+import udsoncan.configs
 
 # ---------------------------------------------------------------------------------------------
 # sessions, security, routine
@@ -95,7 +96,7 @@ class StructCodec(udsoncan.DidCodec):
         self.fmt = ">" + "".join(code for _, code, _ in fields)
         self.size = struct.calcsize(self.fmt)
 
-    def encode(self, value: Any) -> bytes:  # type: ignore[override]
+    def encode(self, value: Any) -> bytes:
         raw = []
         for name, code, lsb in self.fields:
             x = float(value[name]) / lsb
@@ -107,7 +108,7 @@ class StructCodec(udsoncan.DidCodec):
                 raw.append(max(-half, min(half - 1, int(round(x)))))
         return struct.pack(self.fmt, *raw)
 
-    def decode(self, payload: bytes) -> dict[str, float]:  # type: ignore[override]
+    def decode(self, payload: bytes) -> dict[str, float]:
         values = struct.unpack(self.fmt, bytes(payload[:self.size]))
         return {name: (v if lsb == 1 else v * lsb) for (name, _, lsb), v in zip(self.fields, values)}
 
@@ -121,11 +122,11 @@ class AsciiField(udsoncan.DidCodec):
     def __init__(self, length: int) -> None:
         self.length = length
 
-    def encode(self, value: Any) -> bytes:  # type: ignore[override]
+    def encode(self, value: Any) -> bytes:
         data = str(value).encode("ascii")[:self.length]
         return data.ljust(self.length, b" ")
 
-    def decode(self, payload: bytes) -> str:  # type: ignore[override]
+    def decode(self, payload: bytes) -> str:
         return bytes(payload[:self.length]).decode("ascii", errors="replace").rstrip(" \x00")
 
     def __len__(self) -> int:
@@ -137,12 +138,12 @@ class HashListCodec(udsoncan.DidCodec):
 
     ENTRIES = 4
 
-    def encode(self, value: Any) -> bytes:  # type: ignore[override]
+    def encode(self, value: Any) -> bytes:
         items = list(value)[:self.ENTRIES]
         out = b"".join(bytes.fromhex(h)[:8] for h in items)
         return out.ljust(8 * self.ENTRIES, b"\x00")
 
-    def decode(self, payload: bytes) -> list[str]:  # type: ignore[override]
+    def decode(self, payload: bytes) -> list[str]:
         data = bytes(payload[:8 * self.ENTRIES])
         return [data[i:i + 8].hex() for i in range(0, len(data), 8) if any(data[i:i + 8])]
 

@@ -116,7 +116,7 @@ class _Link:
         self.logic = isotp.TransportLayerLogic(rxfn=self._rx, txfn=lambda m: send(to_can(m)), address=address,
                                                error_handler=on_error, params=config.params())
 
-    def _rx(self) -> isotp.CanMessage | None:
+    def _rx(self, timeout: float = 0.0) -> isotp.CanMessage | None:  # non-blocking: timeout unused
         return self.inbox.popleft() if self.inbox else None
 
     def process(self) -> list[bytes]:

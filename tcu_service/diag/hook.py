@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import can
 
@@ -147,7 +147,9 @@ class ClutchTest:
             elif e >= 2 * self.ramp_s + self.hold_s + self.return_timeout_s:
                 self._end(ids.RoutineStatus.ABORTED, 6, meas)
         target = self.target_mm(e) if self.running else 0.0
-        return replace(out, **{f"clutch{self.clutch}_target_mm": target})
+        if self.clutch == 1:
+            return replace(out, clutch1_target_mm=target)
+        return replace(out, clutch2_target_mm=target)
 
     def _end(self, status: int, reason: int, meas: float) -> None:
         self.status, self.reason, self.final_mm = status, reason, meas
@@ -420,6 +422,7 @@ class DiagHook:
         if codec is None or did not in ids.READABLE_DIDS:
             return None
         out = self.last_outputs
+        value: Any
         if did == ids.DID_PART_NUMBER:
             value = self.part_number
         elif did == ids.DID_SOFTWARE_VERSION:
@@ -525,7 +528,7 @@ class DiagHook:
         # inputs of the detecting cycle; gear and phase as before the TCU reacted to the fault
         inputs = self.last_inputs or TcuInputs()
         out = self._prev_outputs or self.last_outputs or TcuOutputs()
-        frame_id, age_ms, data = 0xFFFF, 0, bytes(8)
+        frame_id, age_ms, data = 0xFFFF, 0.0, bytes(8)
         if d.trigger == "*" and self.last_intrusion is not None:
             t_f, frame_id, data = self.last_intrusion
             age_ms = (t_s - t_f) * 1000
