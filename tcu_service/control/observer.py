@@ -25,6 +25,7 @@ noise (σ ≈ 35 N·m at 10 ms): frozen as it was, it offset ``T̂_o`` by up to 
 inertia phase (upshift_2_3: +55 N·m frozen, true correction 0).
 
 Discrete (ZOH at ``Ts``) current-estimator form; poles placed at continuous −60, −70, −80, −90 rad/s
+(modes of the model already faster than that are kept, see :func:`observer_poles_z`)
 (``z = e^{pTs}``): **observer bandwidth 60 rad/s** (slowest error mode), above the 10 rad/s torque
 loop and ≈ the 75 rad/s shaft mode, below Nyquist (314 rad/s). Noise: with the CAN resolutions
 (wheel speed 0.03125 km/h ≈ 0.029 rad/s, shaft speed 0.25 rpm / ratio) modelled as uniform
@@ -69,11 +70,49 @@ class _Mode:
         self.Ad = M[:n, :n]
         self.Bd = M[:n, n:]
         self.C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
-        zp = np.exp(np.asarray(poles) * ts)
+        self.poles_z = observer_poles_z(self.Ad, poles, ts)
+        # current form: the error dynamics are (I − L C) Ad, placed directly on the pair
+        # (Adᵀ, (C Ad)ᵀ). (Placing Ad − Lp C and taking L = Ad⁻¹ Lp is the same when Ad is well
+        # conditioned, but Ad is nearly singular once the shaft mode is faster than the sampling:
+        # the output-torque gain was 5.7e5 N·m per rad/s on 4→5 and 7e8 on 5→6.)
         # (YT iterations only improve robustness of the placement; 8 are plenty here)
-        Lp = scipy.signal.place_poles(self.Ad.T, self.C.T, zp, maxiter=8).gain_matrix.T  # Ad - Lp C has zp
-        self.L = np.linalg.solve(self.Ad, Lp)  # current form: error dynamics (I - L C) Ad ~ Ad - Lp C
+        self.L = scipy.signal.place_poles(self.Ad.T, (self.C @ self.Ad).T, self.poles_z, maxiter=8).gain_matrix.T
         self.k, self.c = k, c
+
+
+def observer_poles_z(Ad: np.ndarray, poles_rad_s: tuple[float, ...], ts_s: float) -> np.ndarray:
+    """Discrete observer poles: ``e^{p Ts}`` of the slowest ``poles_rad_s``, but every open-loop
+    mode of ``Ad`` already faster than the fastest wanted pole is left where it is.
+
+    While the on-coming clutch slips, the output side is the transmission inertia ``J_t`` (all
+    shaft inertias referred to the output, ``∝ i²``) on the drive-shaft spring: ``J_t s² + c_o s
+    + k_o``. In the low gears that is the lightly damped ≈ 75 rad/s shuffle mode (1→2); from 3→4 on
+    ``J_t`` is so small that the mode is overdamped with one root at −394 (3→4), −926 (4→5) and
+    ≈ −1700 rad/s (5→6), far beyond the 10 ms sampling (``|z| ≤ 0.02``): the shaft twist follows
+    the clutch torque quasi-statically. Slowing such a mode down to the observer's −60…−90 rad/s
+    needs gains that multiply the speed-sensor quantisation into 10⁵…10⁸ N·m of estimate, so it is
+    kept (it converges by itself, faster than the observer needs).
+
+    Parameters
+    ----------
+    Ad : numpy.ndarray
+        Discrete observer model state matrix.
+    poles_rad_s : tuple of float
+        Wanted continuous-equivalent poles (rad/s, negative), one per state.
+    ts_s : float
+        Sample time (s).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``len(poles_rad_s)`` discrete poles (complex pairs kept together).
+    """
+    want = np.exp(np.sort(np.asarray(poles_rad_s, dtype=float))[::-1] * ts_s)  # slowest first
+    fastest = float(np.min(np.abs(want)))
+    ev = np.linalg.eigvals(Ad)
+    keep = ev[np.abs(ev) < fastest]
+    keep = np.where(np.abs(keep.imag) < 1e-12, keep.real, keep)
+    return np.concatenate([keep, want[: len(want) - len(keep)]])
 
 
 class OutputTorqueObserver:
