@@ -81,6 +81,11 @@ TCU_COLUMNS: tuple[str, ...] = (
     "input_torque_cmd_nm",
     "clutch1_torque_cmd_nm",
     "clutch2_torque_cmd_nm",
+    "motor_torque_ff_nm",
+    "motor_torque_fb_nm",
+    "clutch_on_torque_cmd_nm",
+    "clutch_on_torque_ff_nm",
+    "clutch_on_torque_fb_nm",
     "tcu_current_gear",
     "tcu_target_gear",
     "tcu_cycle_overruns",
@@ -222,6 +227,26 @@ def _tcu_values(out) -> dict[str, Any]:
         "tcu_target_gear": out.target_gear,
         "tcu_cycle_overruns": out.cycle_overruns,
         "tcu_e2e_errors": out.e2e_error_count,
+        **_ff_fb_values(out),
+    }
+
+
+def _ff_fb_values(out) -> dict[str, Any]:
+    """Feed-forward / feedback split of the motor and on-coming clutch commands (seed Figs 8–9);
+    NaN outside the inertia phase. Motor FF = input-torque FF − the engine torque the TCU saw."""
+    on = 1 if out.target_gear % 2 else 2
+    clutch_cmd = out.clutch1_torque_cmd_nm if on == 1 else out.clutch2_torque_cmd_nm
+    if not out.feedforward_active:
+        nan = math.nan
+        return {"motor_torque_ff_nm": nan, "motor_torque_fb_nm": nan, "clutch_on_torque_cmd_nm": nan,
+                "clutch_on_torque_ff_nm": nan, "clutch_on_torque_fb_nm": nan}
+    engine = out.input_torque_request_nm - out.motor_torque_request_nm
+    return {
+        "motor_torque_ff_nm": out.input_torque_ff_nm - engine,
+        "motor_torque_fb_nm": out.input_torque_request_nm - out.input_torque_ff_nm,
+        "clutch_on_torque_cmd_nm": clutch_cmd,
+        "clutch_on_torque_ff_nm": out.oncoming_clutch_torque_ff_nm,
+        "clutch_on_torque_fb_nm": clutch_cmd - out.oncoming_clutch_torque_ff_nm,
     }
 
 

@@ -73,6 +73,17 @@ Tracking errors
     Extra keys: the same over the second half ``[(t_start + t_lock)/2, t_lock]``
     (``…_second_half_…``) and the torque ones in % of ``|T_pre|``.
 
+Lock-up shock (extra keys)
+    ``t_stick_s``: the first row at or after the inertia-phase start where the plant reports the
+    on-coming clutch stuck (``clutch<k>_locked``; without that column: ``|slip_on| ≤ 0.01 rpm``).
+    ``post_lock_output_torque_nm``: mean ``output_torque_nm`` over ``[t_stick + 0.3, t_stick + 1.0]``
+    (clipped to the trace). ``lockup_shock_pct`` = ``100 max |T_o − T_post| / |T_post|`` over
+    ``[t_stick, t_stick + 0.3]``: the torque step or dip the sticking clutch sends down the
+    driveline, which ``post_lock_oscillation_pct`` (from ``t_lock + 0.3``) cannot see.
+    ``lockup_declare_delay_s`` = first ``LOCKUP`` row − ``t_stick``: positive when the clutch
+    stuck before the TCU declared lock-up (the TCU was still running the slip loop on a stuck
+    clutch), negative when the TCU closed it.
+
 ``inertia_phase_tcu_s`` (extra)
     Duration of the TCU's own ``INERTIA_PHASE`` (its reference clock), for comparison: the
     physical phase starts later by the off-going clutch's release delay and ends earlier by the
@@ -112,6 +123,7 @@ ANALYSIS_AFTER_LOCK_S = 1.0
 LOCKUP_SLOPE_WINDOW_S = 0.020
 PRE_SHIFT_WINDOW_S = 0.100
 POST_LOCK_WINDOW_S = (0.3, 1.0)
+LOCKUP_SHOCK_WINDOW_S = 0.3
 
 PHASE_FIXED = "FIXED_GEAR"
 PHASE_TORQUE = "TORQUE_PHASE"
@@ -163,6 +175,10 @@ EXTRA_KPI_KEYS: tuple[str, ...] = (
     "torque_rms_error_second_half_pct",
     "slip_rms_error_second_half_rad_s",
     "peak_jerk_time_s",
+    "t_stick_s",
+    "post_lock_output_torque_nm",
+    "lockup_shock_pct",
+    "lockup_declare_delay_s",
 )
 
 
@@ -473,6 +489,24 @@ def compute_kpis(
     lock_rows = np.nonzero(phases == PHASE_LOCKUP)[0]
     if lock_rows.size:
         out["lockup_slip_rpm"] = _r(abs(float(slip_on[lock_rows[0]])) / RPM, 3)
+
+    # lock-up shock: output torque around the instant the on-coming clutch sticks
+    if i_start is not None:
+        lock_col = f"clutch{on}_locked"
+        stuck = (_col(trace, lock_col) > 0.5) if lock_col in trace else (np.abs(slip_on) <= RELEASE_STUCK_RAD_S)
+        idx = np.nonzero(stuck & (np.arange(n) >= i_start))[0]
+        if idx.size:
+            t_stick = float(t[int(idx[0])])
+            out["t_stick_s"] = _r(t_stick)
+            post = (t >= t_stick + POST_LOCK_WINDOW_S[0] - 1e-9) & (t <= t_stick + POST_LOCK_WINDOW_S[1] + 1e-9)
+            if np.any(post):
+                t_post = float(np.mean(t_o[post]))
+                out["post_lock_output_torque_nm"] = _r(t_post)
+                shock = (t >= t_stick - 1e-9) & (t <= t_stick + LOCKUP_SHOCK_WINDOW_S + 1e-9)
+                if abs(t_post) > 1e-9:
+                    out["lockup_shock_pct"] = _r(100.0 * float(np.max(np.abs(t_o[shock] - t_post))) / abs(t_post), 4)
+            if lock_rows.size:
+                out["lockup_declare_delay_s"] = _r(float(t[lock_rows[0]]) - t_stick)
 
     final_gear_ok = gear_col is None or int(gear_col[-1]) == to_gear
     out["shift_completed"] = bool(

@@ -3,7 +3,9 @@
 - :func:`plot_shift` → ``shift.png``: the seed's Fig. 4 panels (a) clutch actuator positions
   (command and actual), (b) torques (engine, motor, clutch 1, clutch 2), (c) angular speeds
   (engine, input shafts), (d) on-coming clutch slip with its reference, (e) output-shaft torque
-  (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass).
+  (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass), and the
+  seed's Figs 8–9 split: (g) on-coming clutch and (h) motor torque commands into feed-forward and
+  feedback (inertia phase).
 - :func:`plot_compare` → ``compare.png``: the seed's Figs 6–9 on one page, H∞ (left) and PD
   (right), feed-forward error 0 (solid) and 0.3 (dashed): torques, slip, output torque and the
   clutch-2 torque command ``T_c2,d``.
@@ -73,7 +75,8 @@ def _plot(ax, t, y, *args, **kw):
 
 
 def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: str | Path, title: str = "") -> None:
-    """Write the six-panel shift figure (seed Fig. 4 layout) to ``path``."""
+    """Write the shift figure to ``path``: the seed's Fig. 4 panels (a)–(f) and the FF / FB split of
+    the on-coming clutch and motor commands (g)–(h), as in the seed's Figs 8–9."""
     t = np.asarray(trace["time_s"], dtype=float)
     lo, hi = _window(trace, kpis)
     m = (t >= lo) & (t <= hi)
@@ -84,8 +87,8 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
         return None if a is None else a[m]
 
     on = _on_coming(kpis, trace)
-    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
-    (a, b), (c, d), (e, f) = axes
+    fig, axes = plt.subplots(4, 2, figsize=(12, 13), sharex=True)
+    (a, b), (c, d), (e, f), (gc, gm) = axes
 
     _plot(a, tm, g("clutch1_position_mm"), "C0-", label="clutch 1")
     _plot(a, tm, g("clutch1_position_cmd_mm"), "C0--", lw=0.9, label="clutch 1 cmd")
@@ -127,10 +130,23 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     f.set_ylabel("jerk [m/s³]")
     f.set_title("(f) vehicle jerk")
 
+    # the seed's Figs 8–9: how much of each command is feed-forward and how much feedback
+    _plot(gc, tm, g("clutch_on_torque_cmd_nm"), "k-", lw=1.0, label="command")
+    _plot(gc, tm, g("clutch_on_torque_ff_nm"), "C0--", label="feed-forward")
+    _plot(gc, tm, g("clutch_on_torque_fb_nm"), "C3-", label="feedback")
+    gc.set_ylabel("torque [N·m]")
+    gc.set_title("(g) on-coming clutch torque command: FF / FB")
+    _plot(gm, tm, g("motor_torque_cmd_nm"), "k-", lw=1.0, label="command")
+    _plot(gm, tm, g("motor_torque_ff_nm"), "C0--", label="feed-forward")
+    _plot(gm, tm, g("motor_torque_fb_nm"), "C3-", label="feedback")
+    gm.set_ylabel("torque [N·m]")
+    gm.set_title("(h) motor torque command: FF / FB")
+
     for ax in axes.flat:
         _phase_marks(ax, {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]})
         ax.grid(True, lw=0.3)
-        ax.legend(fontsize=7, loc="best")
+        if ax.get_legend_handles_labels()[0]:  # (g)/(h) are empty for traces without the FF/FB split
+            ax.legend(fontsize=7, loc="best")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if kpis:

@@ -523,8 +523,12 @@ class TcuController:
             f = 1.0 + w * (self.clutch_map.slip_factor(self._clutch_slip(inputs, plan.on_shaft)) - 1.0)
             positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm / f), plan.off_shaft: 0.0}
             if not cmd.done:
-                return self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
-                                     input_torque=cmd.input_torque_nm, slip_gear=plan.to_gear)
+                out = self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
+                                    input_torque=cmd.input_torque_nm, slip_gear=plan.to_gear)
+                out = replace(out, feedforward_active=True, input_torque_ff_nm=cmd.input_torque_ff_nm,
+                              oncoming_clutch_torque_ff_nm=cmd.oncoming_clutch_torque_ff_nm)
+                self._last = out
+                return out
             self._lockup_from_torque = cmd.input_torque_nm
             self._lockup_from_mm = positions[plan.on_shaft]
             self._lockup_from_clutch_nm = cmd.oncoming_clutch_torque_nm

@@ -216,6 +216,11 @@ class TcuOutputs:
     input_torque_request_nm: float = 0.0
     clutch1_torque_cmd_nm: float = 0.0
     clutch2_torque_cmd_nm: float = 0.0
+    #: feed-forward parts of the input-torque and on-coming clutch-torque commands (N·m), valid
+    #: while ``feedforward_active`` (inertia phase); feedback = command − feed-forward
+    feedforward_active: bool = False
+    input_torque_ff_nm: float = 0.0
+    oncoming_clutch_torque_ff_nm: float = 0.0
     safe_reason: str = ""
 
     @property

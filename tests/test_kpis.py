@@ -252,3 +252,31 @@ def test_none_phase_before_first_status_is_not_a_shift():
     tr["shift_phase"][:100] = "NONE"
     out = kp(tr)
     assert out["t_shift_start_s"] == pytest.approx(T_SHIFT)
+
+
+def test_lockup_shock_and_declare_delay_from_the_slip_fallback():
+    out = kp(synthetic_trace())
+    # no clutch-lock column: the clutch sticks where the slip ramp reaches zero
+    assert out["t_stick_s"] == pytest.approx(T_END_RAMP, abs=1.5e-3)
+    assert out["lockup_declare_delay_s"] == pytest.approx(1.29 - T_END_RAMP, abs=1.5e-3)
+    post = out["post_lock_output_torque_nm"]
+    assert post == pytest.approx(T_POST, abs=3.0)
+    # the only deviation in the 300 ms after sticking is the 10 N·m post-lock sine
+    assert out["lockup_shock_pct"] == pytest.approx(100 * 10.0 / post, rel=0.05)
+
+
+def test_lockup_shock_sees_a_dip_right_after_the_clutch_sticks():
+    tr = synthetic_trace()
+    t = tr["time_s"]
+    t_stick = 1.25  # the plant reports the clutch stuck before the slip column reaches zero
+    tr["clutch2_locked"] = (t >= t_stick).astype(float)
+    dip = (t >= t_stick + 0.05) & (t < t_stick + 0.08)
+    tr["output_torque_nm"] = np.where(dip, tr["output_torque_nm"] - 140.0, tr["output_torque_nm"])
+    out = kp(tr)
+    assert out["t_stick_s"] == pytest.approx(t_stick, abs=1.5e-3)
+    assert out["lockup_declare_delay_s"] == pytest.approx(1.29 - t_stick, abs=1.5e-3)
+    # the dip sits on top of the ramp's end value
+    ref = float(np.max(np.abs(tr["output_torque_nm"][(t >= t_stick) & (t <= t_stick + 0.3)]
+                              - out["post_lock_output_torque_nm"])))
+    assert out["lockup_shock_pct"] == pytest.approx(100 * ref / out["post_lock_output_torque_nm"], rel=1e-3)
+    assert out["lockup_shock_pct"] > 10.0

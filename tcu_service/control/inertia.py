@@ -59,6 +59,9 @@ class InertiaCommand:
         Lock-up condition met (or time-out, see ``timed_out``).
     timed_out : bool
         ``done`` because of the time-out, not the lock-up condition.
+    input_torque_ff_nm, oncoming_clutch_torque_ff_nm : float
+        Feed-forward parts of the two commands (N·m); the feedback part is the command minus
+        these (after saturation), the split of the seed's Figs 8–9.
     """
 
     input_torque_nm: float
@@ -67,6 +70,8 @@ class InertiaCommand:
     output_torque_ref_nm: float
     done: bool
     timed_out: bool = False
+    input_torque_ff_nm: float = 0.0
+    oncoming_clutch_torque_ff_nm: float = 0.0
 
 
 class InertiaPhaseControl:
@@ -246,4 +251,4 @@ class InertiaPhaseControl:
         timed_out = (not locked) and tau >= self.duration_s + self.timeout_s
         self._done = locked or timed_out
         return InertiaCommand(float(u[0]), float(u[1]), r.slip_rad_s, r.output_torque_nm,
-                              self._done, timed_out)
+                              self._done, timed_out, float(uff[0]), float(uff[1]))
