@@ -62,6 +62,9 @@ class Calibration:
     frontal_area_m2: float = 2.2
     air_density_kg_m3: float = 1.2
     gravity_m_s2: float = 9.81
+    # actuator lags the TCU believes in (first order; the plant's true ones vary ±30 %)
+    clutch_actuator_tau_s: float = 0.025
+    motor_torque_tau_s: float = 0.005
     clutch: ClutchMapCalibration = field(default_factory=ClutchMapCalibration)
 
     def overall_ratio(self, gear: int) -> float:

@@ -61,15 +61,13 @@ class CoreConfig:
     torque_phase_assist: float = 1.0  # cap of the motor's torque-phase assist, × driver demand
     min_shift_torque_nm: float = 10.0  # power-on upshifts only
     default_inertia_time_s: float = 0.40
-    # The speed change, as a calibration engineer measures it (off-going clutch letting go → on-coming
-    # slip below 10 rpm), lasts longer than the slip reference: the off-going clutch lets go ≈ 30 ms
-    # before the reference starts (actuator lag behind the release command) and the lock-up clamp
-    # closes the last few rpm ≈ 35 ms after it ends (measured on upshift_1_2 in the bench). The
-    # reference is shortened by this lead so the *measured* inertia phase meets the HCU's target.
-    # Re-measured (bench, upshift_1_2 and upshift_2_3) with the soft lock-up, the μ(slip) compensation
-    # and the clutch-ramp lead below: 0.06 → 0.03 s (the off-going clutch now lets go only ≈ 10 ms
-    # before the references start, the soft lock-up adds ≈ 35 ms at the end).
-    inertia_time_lead_s: float = 0.03
+    # No time lead: the slip reference lasts the HCU's inertia-phase target. (A calibrated 30 ms lead
+    # used to shorten it, fitted on upshift_1_2 / upshift_2_3; it made 3→4 … 5→6 0.355–0.373 s
+    # and a 30 % weak feed-forward 0.33 s.) What it stood for is now modelled: each feed-forward
+    # channel previews its actuator's lag (``inertia_actuator_preview``), the inertia phase starts
+    # when the off-going clutch is measured slipping (``start_inertia_on_measured_slip``) and the
+    # slip reference lands smoothly at a terminal rate (``inertia_slip_profile``).
+    inertia_time_lead_s: float = 0.0
     # Output-torque reference of the inertia phase (reference shaping for jerk): no mid-phase hump
     # (β = 0; the seed's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
     # transition (peak rate π/2·ΔT/T, the lowest of the zero-end-rate shapes; quintic: 1.875·ΔT/T)
@@ -77,6 +75,16 @@ class CoreConfig:
     # vehicle jerk is proportional to the output-torque rate.
     inertia_torque_rise_fraction: float = 0.0
     inertia_torque_profile: str = "cosine"
+    inertia_landing_fraction: float = 0.1  # τ_L/T of the soft-landing slip profile
+    # smooth landing (continuous slip acceleration, see control/reference.py): with the exponential
+    # "soft_landing" a 30 % FF error landed 30–70 ms early with 100–220 rad/s² at lock-up
+    inertia_slip_profile: str = "smooth_landing"
+    inertia_actuator_preview: bool = True
+    inertia_fall_fraction: float = 0.35
+    inertia_end_slip_rate_rad_s2: float = 25.0
+    # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 3 rpm,
+    # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below
+    inertia_stick_slip_rad_s: float | None = 0.3
     # Off-going clutch capacity floor during the handover, × its quasi-static load T_in − T_c,on.
     # 0 = off: the ramp alone. In a power-on upshift the accelerating engine's inertia torque
     # (J_in ω̇_in ≈ 28 N·m on upshift_1_2) relieves the off-going clutch, whose real load falls to 0 at
@@ -95,6 +103,7 @@ class CoreConfig:
     slip_compensation_blend_s: float = 0.10
     reference_anchor_samples: int = 4  # output-torque reference starts at the mean of this many estimates
     locked_slip_rad_s: float = 1.5  # |ω_in − ω_shaft| below this: that clutch is taken as stuck
+    start_inertia_on_measured_slip: bool = True  # see the torque phase in ``TcuController.step``
     observer_measured_clutch: bool = True  # observer input: map(measured position), not the command
     # Soft lock-up: the TCU declares lock-up at a few rpm of (measured, one cycle old) slip; clamping
     # then at once closes that slip in ≈ 20 ms (≈ 100 rad/s² at the 10 rpm mark). Instead the
@@ -113,6 +122,13 @@ class CoreConfig:
     active_damping_ratio: float = 0.6
     active_damping_fade_s: float = 0.10  # gain faded out (cosine) over the last part of LOCKUP
     active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
+    # Physical bound of the output-torque estimate: no clutch and no power source can put more
+    # than ``i_k · max(clutch capacity at the highest μ, T_e,max + T_m,max)`` into the output shaft
+    # of gear k; the drive-shaft spring can overshoot a step by at most ≈ 2× (undamped), so an
+    # estimate beyond this margin × that torque is an observer fault (FaultPlausibility, the
+    # observer is re-initialised at the quasi-static torque), never an input to the controller.
+    observer_bound_margin: float = 2.0
+    observer_bound_mu_ratio: float = 0.40 / 0.30  # highest μ of a hot/new clutch over the calibration
 
 
 @functools.lru_cache(maxsize=4)
@@ -186,6 +202,8 @@ class TcuController:
         self._was_started = False
         self._damping_gain: dict[int, float] = {}
         self._torque_est_hist: list[float] = []  # torque-phase estimates (reference anchor)
+        self._observer_fault = False  # this cycle's estimate was outside the physical bound
+        self.observer_fault_count = 0
 
     # ------------------------------------------------------------------ helpers
     def clamp_torque_nm(self, inputs: TcuInputs) -> float:
@@ -320,8 +338,24 @@ class TcuController:
         # the wheel-side correction that the inertia phase freezes is learnt in steady locked
         # driving only, not from the torque phase (τ there comes from the clutch map)
         adapt = seq.phase not in (ShiftPhase.TORQUE_PHASE, ShiftPhase.INERTIA_PHASE)
-        self._torque_est = obs.update(w_o, w_w, tau, road_load, locked_gear=locked, adapt=adapt)
+        est = obs.update(w_o, w_w, tau, road_load, locked_gear=locked, adapt=adapt)
+        bound = self.output_torque_bound_nm(pair)
+        self._observer_fault = not (math.isfinite(est) and abs(est) <= bound)
+        if self._observer_fault:
+            self.observer_fault_count += 1
+            est = min(bound, max(-bound, tau if math.isfinite(tau) else 0.0))
+            obs.reset(w_o, w_w, est)
+        self._torque_est = est
         return self._torque_est
+
+    def output_torque_bound_nm(self, pair: int) -> float:
+        """Largest output-shaft torque (N·m, magnitude) the estimate may show in the gear pair
+        ``pair → pair+1`` (or fixed gear ``pair``): see ``CoreConfig.observer_bound_margin``."""
+        cal, c = self.cal, self.config
+        source = max(self.clutch_map.capacity_nm * c.observer_bound_mu_ratio,
+                     cal.engine_torque_max_nm + cal.motor_torque_max_nm)
+        gears = [g for g in (pair, pair + 1) if 1 <= g <= GEAR_COUNT]
+        return c.observer_bound_margin * source * max(cal.overall_ratio(g) for g in gears)
 
     # ------------------------------------------------------------------ outputs
     def _outputs(self, inputs: TcuInputs, r: Reactions, *, clutch: dict[int, float], positions: dict[int, float],
@@ -337,6 +371,8 @@ class TcuController:
             self._cmd_input_torque = inputs.input_torque_nm
         self._cmd_clutch = dict(clutch)
         faults = r.faults
+        if self._observer_fault:
+            faults = replace(faults, plausibility=True)
         if refused or actuator:
             faults = replace(faults, shift_refused=faults.shift_refused or refused,
                              actuator=faults.actuator or actuator)
@@ -447,7 +483,13 @@ class TcuController:
                                            self.ff_error, ts_s=self.config.ts_s, duration_s=duration,
                                            torque_rise_fraction=self.config.inertia_torque_rise_fraction,
                                            torque_profile=self.config.inertia_torque_profile,
-                                           torque_duration_s=max(duration, target))
+                                           torque_duration_s=max(duration, target),
+                                           landing_fraction=self.config.inertia_landing_fraction,
+                                           profile=self.config.inertia_slip_profile,
+                                           actuator_preview=self.config.inertia_actuator_preview,
+                                           fall_fraction=self.config.inertia_fall_fraction,
+                                           end_slip_rate_rad_s2=self.config.inertia_end_slip_rate_rad_s2,
+                                           stick_slip_rad_s=self.config.inertia_stick_slip_rad_s)
 
         plan = seq.plan
         assert plan is not None
@@ -481,6 +523,14 @@ class TcuController:
             # the off-going clutch is *measured* below the kiss point, so the speed change starts
             # together with the inertia-phase references (bounded by release_settle_s)
             released = inputs.clutch_position_mm(plan.off_shaft) <= self.cal.clutch.kiss_point_mm
+            # ... or measured slipping already: with a high driver torque or a clutch whose μ is
+            # below its calibration the off-going clutch lets go before its ramp has ended (up to
+            # 55 ms early at 172 N·m, μ 0.284 on 4→5), and the speed change has begun without the
+            # inertia-phase control. (The handover is then incomplete; the inertia phase starts
+            # bumpless from the torques commanded now.)
+            if self.config.start_inertia_on_measured_slip:
+                off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
+                released = released or abs(off_slip) > self.config.locked_slip_rad_s
             settled = released or seq.elapsed(clock) >= seq.timing.torque_phase_s + seq.timing.release_settle_s
             if ratio < 1.0 or not settled:
                 # off-going capacity: the ramp, but never below what it carries quasi-statically

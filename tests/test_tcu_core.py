@@ -500,3 +500,21 @@ def test_active_damping_gain_gives_the_configured_shuffle_damping():
     assert zeta == pytest.approx(ctl.config.active_damping_ratio)
     off = TcuController(NOMINAL, "pd", config=CoreConfig(active_damping_ratio=0.0))
     assert off.active_damping_gain(2) == 0.0
+
+
+def test_observer_estimate_outside_physics_is_a_fault_not_an_input(controller_factory):
+    c = controller_factory()
+    inp = valid_inputs()
+    out = c.step(inp, 0.0)
+    assert not out.faults.plausibility
+    bound = c.output_torque_bound_nm(1)
+    # what no clutch and no power source can produce: 2 × i_1 × max(clutch capacity, T_e + T_m)
+    assert bound == pytest.approx(2.0 * NOMINAL.overall_ratio(1)
+                                  * max(ClutchMap(NOMINAL.clutch).capacity_nm * 0.4 / 0.3,
+                                        NOMINAL.engine_torque_max_nm + NOMINAL.motor_torque_max_nm), rel=1e-9)
+    obs = c._observers[1]  # noqa: SLF001 - make the observer diverge
+    obs.update = lambda *a, **k: 5.0e5
+    out = c.step(inp, TS)
+    assert out.faults.plausibility
+    assert abs(out.output_torque_estimate_nm) <= bound
+    assert c.observer_fault_count == 1

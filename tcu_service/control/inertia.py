@@ -100,9 +100,22 @@ class InertiaPhaseControl:
         Duration of the output-torque transition (default ``duration_s``).
     landing_fraction : float
         ``τ_L/T`` of the soft-landing slip profile (:class:`InertiaReference`).
+    profile : str
+        Slip-reference profile of :class:`InertiaReference`.
+    fall_fraction, end_slip_rate_rad_s2 : float
+        Smooth-landing deceleration fall ``τ₂/T`` and terminal slip rate (:class:`InertiaReference`).
+    stick_slip_rad_s : float, optional
+        If given, the phase ends when the clutch is *measured* stuck (see :meth:`_step_until_stuck`)
+        instead of at 10 rpm; ``landing_grace_s`` is how long after the reference the clamp may
+        close a residual slip.
     ff_preview_s : float, optional
         The feed-forward uses the references this far ahead (default ``1.5 Ts``: one sample of CAN
         delay plus half the zero-order hold), so it arrives at the driveline in time.
+    actuator_preview : bool
+        Add each actuator's calibrated first-order lag to its channel's preview (motor
+        ``motor_torque_tau_s``, clutch ``clutch_actuator_tau_s``): the inverse of a lag ``1/(τs+1)``
+        to first order is a lead of ``τ``, so the clutch feed-forward reaches the clutch when the
+        reference wants it rather than ≈ 25 ms later (a model of the actuator, not a fitted time).
     """
 
     def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
@@ -111,7 +124,10 @@ class InertiaPhaseControl:
                  lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S, lockup_slip_rate_rad_s2: float = 150.0,
                  timeout_s: float = 0.25, ff_preview_s: float | None = None,
                  torque_profile: str = "quintic", torque_duration_s: float | None = None,
-                 landing_fraction: float = 0.1) -> None:
+                 landing_fraction: float = 0.1, profile: str = "soft_landing",
+                 actuator_preview: bool = False, fall_fraction: float = 0.35,
+                 end_slip_rate_rad_s2: float = 25.0, stick_slip_rad_s: float | None = None,
+                 landing_grace_s: float = 0.08) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -124,12 +140,20 @@ class InertiaPhaseControl:
         self.torque_rise_fraction = float(torque_rise_fraction)
         self.torque_profile = torque_profile
         self.landing_fraction = float(landing_fraction)
+        self.profile = profile
+        self.fall_fraction = float(fall_fraction)
+        self.end_slip_rate_rad_s2 = float(end_slip_rate_rad_s2)
         self.torque_duration_s = None if torque_duration_s is None else float(torque_duration_s)
         self.lockup_slip_rad_s = float(lockup_slip_rad_s)
         self.lockup_slip_rate_rad_s2 = float(lockup_slip_rate_rad_s2)
         self.timeout_s = float(timeout_s)
         self.landing_accept_factor = 3.0
+        self.stick_slip_rad_s = None if stick_slip_rad_s is None else float(stick_slip_rad_s)
+        self.landing_grace_s = float(landing_grace_s)
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
+        extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
+        self.ff_preview_motor_s = self.ff_preview_s + extra[0]
+        self.ff_preview_clutch_s = self.ff_preview_s + extra[1]
         self.params = DrivelineParams.from_calibration(cal, from_gear, to_gear)
         self.ff = FeedForward(self.params, ff_error)
         if kind == "hinf":
@@ -190,15 +214,46 @@ class InertiaPhaseControl:
                                           lockup_slip_rad_s=self.lockup_slip_rad_s,
                                           torque_profile=self.torque_profile,
                                           torque_duration_s=self.torque_duration_s,
-                                          landing_fraction=self.landing_fraction)
+                                          landing_fraction=self.landing_fraction,
+                                          profile=self.profile, fall_fraction=self.fall_fraction,
+                                          end_slip_rate_rad_s2=self.end_slip_rate_rad_s2)
         r = self.reference.sample(0.0)
-        uff = np.array(self.ff.torques(self.reference.sample(self.ff_preview_s), self.road_load_nm))
+        uff = self._feedforward(0.0)
         e0 = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_nm])
         self.fb.reset(np.array([input_torque_nm, oncoming_clutch_torque_nm]) - uff, e0)
         self._slip_prev = float(slip_rad_s)
         self._t_prev = float(t_s)
         self._slip_rate = 0.0
         self._done = False
+
+    def _step_until_stuck(self, u: np.ndarray, r, uff: np.ndarray, tau: float, slip: float) -> InertiaCommand:
+        """End of phase by measured slip and slip rate: the slip loop stays closed (the smooth
+        landing goes on through zero at its terminal rate) until the clutch is measured stuck —
+        ``|ω_s| ≤ stick_slip_rad_s`` at a small rate — or would be before the next command acts
+        (``ω_s + ω̇_s · 2 Ts ≤ 0``: one sample of CAN delay and one of hold). The clamp then follows
+        a clutch that has just stuck instead of closing the last rpm itself. Once the reference has
+        ended by ``landing_grace_s`` a residual slip below 3 × 10 rpm at a small rate is closed by
+        the clamp (clutch μ off its calibration); time-out as in :meth:`step`."""
+        rate = self._slip_rate
+        small = abs(rate) < self.lockup_slip_rate_rad_s2
+        stuck = abs(slip) <= self.stick_slip_rad_s and small
+        crossing = slip < self.lockup_slip_rad_s and slip + rate * 2.0 * self.ts_s <= 0.0
+        landed = (tau >= self.duration_s + self.landing_grace_s
+                  and slip < self.landing_accept_factor * self.lockup_slip_rad_s and small)
+        locked = stuck or crossing or landed
+        timed_out = (not locked) and tau >= self.duration_s + self.timeout_s
+        self._done = locked or timed_out
+        return InertiaCommand(float(u[0]), float(u[1]), r.slip_rad_s, r.output_torque_nm,
+                              self._done, timed_out, float(uff[0]), float(uff[1]))
+
+    def _feedforward(self, tau_s: float) -> np.ndarray:
+        """``(T_in, T_c,on)`` feed-forward, each channel from the reference at its own preview."""
+        assert self.reference is not None
+        t_in = self.ff.torques(self.reference.sample(tau_s + self.ff_preview_motor_s), self.road_load_nm)[0]
+        if self.ff_preview_clutch_s == self.ff_preview_motor_s:
+            return np.array(self.ff.torques(self.reference.sample(tau_s + self.ff_preview_motor_s), self.road_load_nm))
+        t_c = self.ff.torques(self.reference.sample(tau_s + self.ff_preview_clutch_s), self.road_load_nm)[1]
+        return np.array([t_in, t_c])
 
     def step(self, t_s: float, slip_rad_s: float, output_torque_est_nm: float,
              input_torque_max_nm: float, input_torque_min_nm: float,
@@ -227,7 +282,7 @@ class InertiaPhaseControl:
         tau = t_s - self.t0
         r = self.reference.sample(tau)
         # feed-forward previews the reference by the transport delay + half a hold interval
-        uff = np.array(self.ff.torques(self.reference.sample(tau + self.ff_preview_s), self.road_load_nm))
+        uff = self._feedforward(tau)
         e = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_est_nm])
         self._lower[0] = input_torque_min_nm
         self._lower[1] = 0.0
@@ -240,6 +295,8 @@ class InertiaPhaseControl:
             self._slip_rate = 0.5 * self._slip_rate + 0.5 * raw if tau > dt else raw
         self._slip_prev = float(slip_rad_s)
         self._t_prev = float(t_s)
+        if self.stick_slip_rad_s is not None:
+            return self._step_until_stuck(u, r, uff, tau, slip_rad_s)
         locked = slip_rad_s < self.lockup_slip_rad_s and (
             abs(self._slip_rate) < self.lockup_slip_rate_rad_s2 or tau >= self.duration_s
             or slip_rad_s <= 0.0)

@@ -12,6 +12,16 @@ duration, ``ε`` the 10 rpm lock-up threshold). Default profile ``"soft_landing"
    crosses 10 rpm, which is what the lock-up slip-acceleration KPI measures. The small target
    offset ``δ`` makes the slip actually cross zero (the clutch sticks) instead of creeping.
 
+Profile ``"smooth_landing"``: the same rise and hold, but the deceleration then falls smoothly,
+``d = d_end + (a − d_end) cos²(π(τ−τ_C)/2τ₂)`` over ``τ₂`` (``fall_fraction · T``), to a small
+terminal slip rate ``d_end`` at which the slip crosses ``ε`` exactly at ``T`` (and goes on at
+``d_end``; the lock-up sequence closes the rest). The slip acceleration — the inertia torque
+``J_in ω̈`` the commands must supply — is continuous everywhere, unlike the exponential landing
+whose acceleration steps at ``τ_C``: a feed-forward error on that step is a disturbance faster
+than the feedback can reject, and it landed the slip 30–70 ms early with 100–220 rad/s² at lock-up
+(30 % FF error, every gear pair). Here ``a = (ω_s0 − ε − d_end τ₂/2)/(τ₁/2 + τ_B + τ₂/2)`` with
+``τ_B = T − τ₁ − τ₂``.
+
 ``a`` and ``τ_B`` are solved so that the slip reaches ``ε`` exactly at ``T``. Where that is not
 possible (very small initial slip) the classic cubic smoothstep ``ω_s0 (1 − 3x² + 2x³)``,
 ``x = τ/T``, is used (profile ``"smoothstep"``, also selectable).
@@ -82,6 +92,51 @@ class _SoftLanding:
         return (s_c + d) * e - d, -(s_c + d) * e / tl, (s_c + d) * e / tl**2
 
 
+@dataclass(frozen=True)
+class _SmoothLanding:
+    """Solved parameters of the smooth-landing slip profile (see module docstring)."""
+
+    a: float  # peak deceleration, rad/s²
+    tau_rise_s: float
+    tau_hold_s: float
+    tau_fall_s: float
+    end_rate_rad_s2: float  # d_end (> 0: deceleration)
+
+    def sample(self, s0: float, tau: float) -> tuple[float, float, float]:
+        a, t1, tb, t2, de = self.a, self.tau_rise_s, self.tau_hold_s, self.tau_fall_s, self.end_rate_rad_s2
+        if tau < t1:
+            w = math.pi / (2.0 * t1)
+            slip = s0 - a * (tau / 2.0 - math.sin(2.0 * w * tau) / (4.0 * w))
+            return slip, -a * math.sin(w * tau) ** 2, -a * w * math.sin(2.0 * w * tau)
+        s1 = s0 - a * t1 / 2.0
+        if tau < t1 + tb:
+            return s1 - a * (tau - t1), -a, 0.0
+        s_c = s1 - a * tb
+        x = tau - t1 - tb
+        if x < t2:
+            w = math.pi / (2.0 * t2)
+            # d = de + (a − de) cos²(w x) = de + (a − de)(1 + cos 2wx)/2
+            drop = de * x + (a - de) * (x / 2.0 + math.sin(2.0 * w * x) / (4.0 * w))
+            rate = -(de + (a - de) * math.cos(w * x) ** 2)
+            acc = (a - de) * w * math.sin(2.0 * w * x)
+            return s_c - drop, rate, acc
+        s_e = s_c - de * t2 - (a - de) * t2 / 2.0
+        return s_e - de * (x - t2), -de, 0.0
+
+
+def _solve_smooth_landing(s0: float, duration_s: float, eps: float, rise: float, fall: float,
+                          end_rate: float) -> _SmoothLanding | None:
+    """Closed-form smooth landing; None when it does not exist (hold < 0 or ``a ≤ d_end``)."""
+    t1, t2 = rise * duration_s, fall * duration_s
+    hold = duration_s - t1 - t2
+    if hold < 0.0:
+        return None
+    a = (s0 - eps - end_rate * t2 / 2.0) / (t1 / 2.0 + hold + t2 / 2.0)
+    if not a > end_rate:
+        return None
+    return _SmoothLanding(a, t1, hold, t2, end_rate)
+
+
 def _solve_soft_landing(s0: float, duration_s: float, eps: float, rise: float, land: float,
                         offset: float) -> _SoftLanding | None:
     """Peak deceleration ``a`` such that the slip reaches ``eps`` at ``duration_s``; None if the
@@ -122,7 +177,7 @@ class InertiaReference:
     final_output_torque_nm : float, optional
         ``T_end``: output torque at the end of the phase (the predicted post-lock torque);
         default ``initial_output_torque_nm``.
-    profile : {"soft_landing", "smoothstep"}
+    profile : {"soft_landing", "smooth_landing", "smoothstep"}
         Slip profile (see module docstring).
     rise_fraction, landing_fraction : float
         ``τ₁/T`` and ``τ_L/T`` of the soft-landing profile.
@@ -130,6 +185,10 @@ class InertiaReference:
         ``δ``: the landing aims this far below zero slip so the clutch really sticks.
     lockup_slip_rad_s : float
         ``ε``: slip at which the phase ends (10 rpm).
+    fall_fraction : float
+        ``τ₂/T``: the smooth landing's deceleration fall.
+    end_slip_rate_rad_s2 : float
+        ``d_end``: slip rate of the smooth landing at ``T`` (rad/s², magnitude).
     """
 
     initial_slip_rad_s: float
@@ -144,13 +203,16 @@ class InertiaReference:
     lockup_slip_rad_s: float = LOCKUP_SLIP_RAD_S
     torque_profile: str = "quintic"
     torque_duration_s: float | None = None
-    _landing: _SoftLanding | None = field(default=None, init=False, repr=False, compare=False)
+    fall_fraction: float = 0.35
+    end_slip_rate_rad_s2: float = 25.0
+    _landing: _SoftLanding | _SmoothLanding | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
-        if self.profile not in ("soft_landing", "smoothstep"):
-            raise ValueError(f"profile must be 'soft_landing' or 'smoothstep', got {self.profile!r}")
+        if self.profile not in ("soft_landing", "smooth_landing", "smoothstep"):
+            raise ValueError(
+                f"profile must be 'soft_landing', 'smooth_landing' or 'smoothstep', got {self.profile!r}")
         if self.torque_profile not in ("quintic", "cosine"):
             raise ValueError(f"torque_profile must be 'quintic' or 'cosine', got {self.torque_profile!r}")
         if self.torque_duration_s is not None and not self.torque_duration_s > 0:
@@ -159,6 +221,9 @@ class InertiaReference:
         if self.profile == "soft_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
             landing = _solve_soft_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
                                           self.rise_fraction, self.landing_fraction, self.landing_offset_rad_s)
+        elif self.profile == "smooth_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
+            landing = _solve_smooth_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
+                                            self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2)
         object.__setattr__(self, "_landing", landing)
 
     @property
