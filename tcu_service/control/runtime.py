@@ -19,42 +19,80 @@ equals the requested value exactly, and among those states the one closest to a 
 
 from __future__ import annotations
 
-import control
-import numpy as np
-import scipy.linalg as sla
+from typing import Any, Protocol
 
-__all__ = ["DiscreteController"]
+import numpy as np
+
+__all__ = ["DiscreteController", "StateSpaceLike"]
+
+
+class StateSpaceLike(Protocol):
+    """Anything with discrete state-space matrices and a sample time (e.g. ``control.StateSpace``)."""
+
+    A: Any
+    B: Any
+    C: Any
+    D: Any
+    dt: Any
 
 
 class DiscreteController:
-    """Stepper for a discrete ``control.StateSpace`` controller (pure: no clock, no I/O).
+    """Stepper for a discrete state-space controller (pure: no clock, no I/O).
 
     Parameters
     ----------
-    K : control.StateSpace
-        Discrete controller, inputs = errors, outputs = feedback commands (SI units of the plant).
+    K : StateSpaceLike
+        Discrete controller (``A, B, C, D`` and ``dt > 0``; a discrete ``control.StateSpace``
+        qualifies), inputs = errors, outputs = feedback commands (SI units of the plant).
     antiwindup_gain : numpy.ndarray, optional
-        ``L`` (n×m); default: Kalman predictor gain making ``A − L C`` Schur stable.
+        ``L`` (n×m); default: Kalman predictor gain making ``A − L C`` Schur stable (a Riccati
+        solve: the design files carry it precomputed, see :meth:`from_matrices`).
+    output_null_space : numpy.ndarray, optional
+        Orthonormal basis of the null space of ``C`` used by :meth:`reset` (default: computed with
+        SciPy on the first reset; the design files carry it precomputed).
     """
 
-    def __init__(self, K: control.StateSpace, antiwindup_gain: np.ndarray | None = None) -> None:
-        if not control.isdtime(K, strict=True):
-            raise ValueError("DiscreteController needs a discrete-time controller")
+    def __init__(self, K: StateSpaceLike, antiwindup_gain: np.ndarray | None = None,
+                 output_null_space: np.ndarray | None = None) -> None:
+        dt = getattr(K, "dt", None)
+        if dt is None or dt is True or not float(dt) > 0:
+            raise ValueError("DiscreteController needs a discrete-time controller with a sample time")
         self.A = np.asarray(K.A, dtype=float)
         self.B = np.asarray(K.B, dtype=float)
         self.C = np.asarray(K.C, dtype=float)
         self.D = np.asarray(K.D, dtype=float)
-        self.dt = float(K.dt)
+        self.dt = float(dt)
         self.n, self.ninputs, self.noutputs = self.A.shape[0], self.B.shape[1], self.C.shape[0]
         if antiwindup_gain is None:
             antiwindup_gain = self._default_aw_gain()
         self.L = np.array(antiwindup_gain, dtype=float).reshape(self.n, self.noutputs)
+        self._null_space = None if output_null_space is None else np.asarray(output_null_space, dtype=float)
+        if self._null_space is not None and self._null_space.shape[0] != self.n:
+            raise ValueError(f"output_null_space needs {self.n} rows, got {self._null_space.shape[0]}")
         self.x = np.zeros(self.n)
         self.saturated = np.zeros(self.noutputs, dtype=bool)
+
+    @classmethod
+    def from_matrices(cls, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, dt_s: float,
+                      antiwindup_gain: np.ndarray | None = None,
+                      output_null_space: np.ndarray | None = None) -> DiscreteController:
+        """Controller from plain matrices (as loaded from a design file) and sample time (s)."""
+        return cls(_Matrices(A, B, C, D, dt_s), antiwindup_gain, output_null_space)
+
+    @property
+    def output_null_space(self) -> np.ndarray:
+        """Orthonormal basis of the null space of ``C`` (n × (n − rank C))."""
+        if self._null_space is None:
+            import scipy.linalg as sla  # only when not given (the design files give it)
+
+            self._null_space = sla.null_space(self.C)
+        return self._null_space
 
     def _default_aw_gain(self) -> np.ndarray:
         if self.n == 0:
             return np.zeros((0, self.noutputs))
+        import scipy.linalg as sla  # a Riccati solve: only when no gain is given
+
         P = sla.solve_discrete_are(self.A.T, self.C.T, np.eye(self.n), np.eye(self.noutputs))
         L = self.A @ P @ self.C.T @ np.linalg.inv(np.eye(self.noutputs) + self.C @ P @ self.C.T)
         if np.max(np.abs(np.linalg.eigvals(self.A - L @ self.C))) >= 1.0:  # pragma: no cover
@@ -85,12 +123,12 @@ class DiscreteController:
         target = u0 - self.D @ e0
         # min ||(A - I) x + B e0||^2 + lam ||x||^2  s.t.  C x = target
         xp = np.linalg.lstsq(self.C, target, rcond=None)[0]
-        N = sla.null_space(self.C)
+        N = self.output_null_space
         if N.shape[1] == 0:
             self.x = xp
             return
         M = self.A - np.eye(self.n)
-        lam = 1e-6 * max(1.0, np.linalg.norm(M)) ** 2
+        lam = 1e-6 * max(1.0, float(np.linalg.norm(M))) ** 2
         lhs = np.vstack([M @ N, np.sqrt(lam) * N])
         rhs = np.concatenate([-(M @ xp + self.B @ e0), -np.sqrt(lam) * xp])
         z = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
@@ -127,3 +165,12 @@ class DiscreteController:
         self.saturated = dv != 0.0
         self.x = self.A @ self.x + self.B @ e + self.L @ dv
         return u
+
+
+class _Matrices:
+    """Minimal :class:`StateSpaceLike` record."""
+
+    __slots__ = ("A", "B", "C", "D", "dt")
+
+    def __init__(self, A: Any, B: Any, C: Any, D: Any, dt: float) -> None:
+        self.A, self.B, self.C, self.D, self.dt = A, B, C, D, dt
