@@ -6,15 +6,21 @@ Design plant: the control-oriented model (:mod:`tcu_design.model`) sampled with 
     W1(s) = G_lf(s)⁻¹ · diag(ω_m/s · (s + z_m)/s,  ω_c/s)
     G_lf(s) = [[a/s, b/s], [0, c]]       (rigid-body part of G: ω̇_s ≈ a T_in + b T_c,on, T_o ≈ c T_c,on)
 
-i.e. the desired loop shapes are the seed's pure integrators with crossovers ω_m = 20 rad/s (motor
+i.e. the desired loop shapes are the seed's pure integrators with crossovers ω_m = 25 rad/s (motor
 / slip loop) and ω_c = 17.5 rad/s (clutch / output-torque loop), with an extra integral boost
-``(s + z_m)/s`` (z_m = 8 rad/s, below the 20 rad/s crossover) on the slip loop so that a constant
+``(s + z_m)/s`` (z_m = 12 rad/s, below the 25 rad/s crossover) on the slip loop so that a constant
 input-torque error (feed-forward error, engine torque error) leaves no steady slip error (the plain
 DESIGN §3.2 shape gives integral action on the torque loop only; the slip loop's integrator would be
 the plant's). The loop-shaping synthesis, the CAN delay and the shaft mode pull the realised
 crossover of the torque loop well below ``ω_c``: ``ω_c`` = 10 rad/s gave only 6.0 rad/s
 (:func:`crossover_frequencies`); 17.5 rad/s gives the seed's 10 rad/s (10.0 on 1→2, 10.1 on 2→3)
 with γ and the corner spectral radii unchanged (see docs/RESULTS.md §6).
+The slip loop was the seed's 20 rad/s with z_m = 8 rad/s (γ = 2.14, slowest closed-loop mode
+τ ≈ 0.15 s): the slip then lagged its reference by ≈ 1 rad/s at the end of the phase, which at the
+reference's 25 rad/s² terminal rate is 20–40 ms of inertia phase (1→2 … 3→4: 0.421–0.427 s).
+25 rad/s / 12 rad/s gives γ = 2.30 (≤ 2.5), τ ≈ 0.10 s, all 81 ±30 % corners stable (worst
+spectral radius 0.918) and 0.391–0.413 s on every pair; 30 / 15 (γ = 2.42, τ ≈ 0.08 s) was faster
+still but let a 30 % weak feed-forward land 1→2 in 0.350 s.
 ``W1`` is discretised with ZOH, ``W2 = I``; the synthesis is discrete
 (:func:`tcu_design.ncfsyn.ncfsyn`, factor 1.1).
 
@@ -46,9 +52,10 @@ __all__ = [
     "crossover_frequencies",
 ]
 
-MOTOR_LOOP_CROSSOVER_RAD_S = 20.0
+MOTOR_LOOP_CROSSOVER_RAD_S = 25.0
 CLUTCH_LOOP_CROSSOVER_RAD_S = 17.5  # W1 target; realised torque-loop crossover 10.0 rad/s (10 → 6.0 rad/s)
-SLIP_INTEGRAL_ZERO_RAD_S = 8.0
+# (slip loop: 20 rad/s, z_m 8 rad/s before; see the module docstring)
+SLIP_INTEGRAL_ZERO_RAD_S = 12.0
 SYNTHESIS_FACTOR = 1.1
 CORNER_SCALES = (0.7, 1.0, 1.3)
 
