@@ -79,9 +79,10 @@ def test_design_file_contents() -> None:
     d = load_design(1, 2)
     assert d.array("hinf.A").shape[0] == d.array("hinf.B").shape[0] == d.array("hinf.antiwindup_L").shape[0]
     assert d.array("hinf.D").shape == (2, 2)
-    # the figures of the report come along (docs/RESULTS.md: γ = 2.141, ε = 0.514)
-    assert d.param("hinf.gamma") == pytest.approx(2.141, abs=1e-3)
-    assert d.param("hinf.epsilon_max") == pytest.approx(0.514, abs=1e-3)
+    # the figures of the report come along (docs/RESULTS.md: γ = 2.301, ε = 0.478 with the
+    # 25 rad/s slip loop; the seed's 20 rad/s with an 8 rad/s integral zero gave 2.141 / 0.514)
+    assert d.param("hinf.gamma") == pytest.approx(2.301, abs=1e-3)
+    assert d.param("hinf.epsilon_max") == pytest.approx(0.478, abs=1e-3)
     assert d.param("hinf.gamma_min") < d.param("hinf.gamma")
     assert d.param("hinf.worst_corner_spectral_radius") < 1.0
     assert set(d.group("pd")) == {"kp_slip", "kd_slip", "kp_torque", "kd_torque", "derivative_filter_s"}
@@ -228,3 +229,23 @@ def test_runtime_imports_no_design_libraries(kind: str) -> None:
                        capture_output=True, text=True, timeout=120, env=_env())
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "clean"
+
+
+@pytest.mark.parametrize("pair", [(3, 4), (4, 5), (5, 6)])
+def test_slipping_observer_keeps_the_fast_shaft_mode_and_a_sane_gain(pair) -> None:
+    """From 3→4 on the slipping output side (J_t ∝ i²) has a shaft root far beyond the 10 ms
+    sampling; the observer keeps it instead of slowing it down, and its output-torque gain per
+    rad/s of speed innovation stays ≈ 4·10³ N·m (slowing it gave 5.7e5 on 4→5 and 7e8 on 5→6)."""
+    d = load_design(*pair)
+    Ad, Cm, Lm = (d.array(f"observer.slipping.{n}") for n in ("Ad", "C", "L"))
+    open_loop = np.abs(np.linalg.eigvals(Ad))
+    closed = np.abs(np.linalg.eigvals((np.eye(4) - Lm @ Cm) @ Ad))
+    fastest_wanted = np.exp(min(d.param("observer.poles_rad_s")) * d.ts_s)
+    fast = open_loop[open_loop < fastest_wanted]
+    assert fast.size >= 1
+    for z in fast:
+        assert np.min(np.abs(closed - z)) < 1e-6
+    k, c = NOMINAL.shaft_stiffness_nm_rad, NOMINAL.shaft_damping_nm_s_rad
+    gain = np.array([c, -c, k, 0.0]) @ Lm
+    assert np.max(np.abs(gain)) < 2.0e4
+
