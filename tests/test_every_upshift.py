@@ -20,43 +20,11 @@ import math
 import numpy as np
 import pytest
 
-from plant_emulator.scenario import parse_scenario
 from tcu_bench.lockstep import run_case
-from tcu_service.calibration import NOMINAL
+from tcu_bench.nominal_point import nominal_point_scenario
 
 PAIRS = (1, 2, 3, 4, 5)
 REQUEST_RPM = 2800.0
-DRIVER_TORQUE_NM = 100.0
-
-
-def nominal_point_scenario(from_gear: int):
-    """Scenario of the ``from_gear → from_gear+1`` upshift at the nominal point (in memory).
-
-    The start speed is set so that the engine reaches ≈ 2800 rpm at the 0.5 s request, from the
-    rigid-car acceleration at 100 N·m in ``from_gear`` (nominal mass, rolling resistance, drag).
-    """
-    cal = NOMINAL
-    i = cal.overall_ratio(from_gear)
-    r = cal.wheel_radius_m
-    v_req = REQUEST_RPM * 2.0 * math.pi / 60.0 / i * r
-    m_eff = cal.vehicle_mass_kg + (cal.wheels_inertia_kg_m2 + cal.input_inertia_kg_m2 * i * i) / r**2
-    force = (DRIVER_TORQUE_NM * i / r - cal.vehicle_mass_kg * cal.gravity_m_s2 * cal.rolling_resistance
-             - 0.5 * cal.air_density_kg_m3 * cal.drag_coefficient * cal.frontal_area_m2 * v_req**2)
-    v0_kmh = (v_req - force / m_eff * 0.5) * 3.6
-    to = from_gear + 1
-    return parse_scenario(f"""
-seed = 0
-[scenario]
-name = "upshift_{from_gear}_{to}_nominal_point"
-duration_s = 3.5
-initial_gear = {from_gear}
-initial_speed_kmh = {v0_kmh:.3f}
-driver_torque_nm = {DRIVER_TORQUE_NM}
-motor_base_torque_nm = 0.0
-inertia_phase_time_ms = 400.0
-tcu_required = true
-events = [ {{ t_s = 0.5, target_gear = {to} }} ]
-""", f"<nominal point {from_gear}->{to}>")
 
 
 class _Runs:
@@ -141,7 +109,7 @@ def test_ff_error_hinf_torque_tracking(runs, gear):
 
 
 @_xfail({
-    1: "30 % weak FF lands the slip early on 1→2: 0.352 s measured (< 0.36). The FF deficit of the "
+    1: "30 % weak FF lands the slip early on 1→2: 0.353 s measured (< 0.36). The FF deficit of the "
        "motor's inertia compensation (≈ 30 N·m) falls away within the 140 ms landing, faster "
        "than the 25 rad/s slip loop (τ ≈ 0.10 s) can follow; see docs/RESULTS.md",
 })
