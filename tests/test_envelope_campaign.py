@@ -1,0 +1,59 @@
+"""100 cases of the operating-envelope campaign (campaigns/envelope.toml), H∞, FF error 0.
+
+Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete without SAFE_STATE
+or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
+yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
+Measured: inertia phase 95 / 100 inside 0.32–0.48 s, post-lock oscillation 99 / 100.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tcu_bench import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = 100
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def summary(tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("envelope")
+    rc = cli.main(["campaign", str(ROOT / "campaigns" / "envelope.toml"), "--cases", str(CASES),
+                   "--workers", "2", "--out", str(out), "--no-report", "--quiet"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["completed"] == CASES and s["errors"] == 0
+    return s
+
+
+def _yield(s: dict, kpi: str) -> float:
+    return next(lim["yield"] for lim in s["limits"] if lim["kpi"] == kpi)
+
+
+@pytest.mark.parametrize("kpi", ["shift_completed", "safe_state", "tcu_cycle_overruns"])
+def test_every_case(summary, kpi):
+    assert _yield(summary, kpi) == 1.0
+
+
+@pytest.mark.parametrize("kpi", [
+    "inertia_phase_s",
+    "post_lock_oscillation_pct",
+    pytest.param("peak_jerk_m_s3", marks=pytest.mark.xfail(strict=True, reason=(
+        "90 % of these 100 cases (1→2: 54 % of 24 in the first 120): the release jerk of 1→2 at low μ / high torque, "
+        "where the off-going clutch lets go before the on-coming one carries its share"))),
+    pytest.param("lockup_slip_accel_rad_s2", marks=pytest.mark.xfail(strict=True, reason=(
+        "84 % of these 100 cases (2→3: 75 %, 3→4: 79 % of 24 in the first 120): plant changes land the slip like an "
+        "FF error does, faster than the 25 rad/s slip loop can follow"))),
+    pytest.param("lockup_shock_pct", marks=pytest.mark.xfail(strict=True, reason=(
+        "13 % of these 100 cases ≤ 5 %: the inertia torque at the 25 rad/s² terminal slip rate "
+        "and the motor's return to the driver demand step the output torque by 4–8 % even at "
+        "the nominal point, up to 47 % at light load"))),
+])
+def test_95_percent(summary, kpi):
+    assert _yield(summary, kpi) >= 0.95
