@@ -118,6 +118,13 @@ class CoreConfig:
     # = on-coming input-shaft speed / i_on from TSS, wheel speed from ABS). ``K`` is chosen so the
     # rigid-mass two-inertia shuffle mode gets this damping ratio in total (0 = off); the nominal
     # mode has ζ ≈ 0.15 from the shaft damping alone.
+    # When the on-coming clutch is measured stuck, the inertia torque J_in·|ω̇_s| the input torque
+    # was short of the clutch torque (to decelerate the engine at the reference's terminal slip
+    # rate) is no longer needed: the engine now turns with the output. Left in the blend, it is a
+    # dip of J_in·d_end / T_in in the output torque (≈ 5.5 % at 100 N·m, 25 rad/s²) for the length of
+    # the blend; the motor returns it in one step at the stick instead (no output-torque step: it
+    # replaces the vanished inertia torque).
+    lockup_inertia_step: bool = True
     active_damping_ratio: float = 0.6
     active_damping_fade_s: float = 0.10  # gain faded out (cosine) over the last part of LOCKUP
     active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
@@ -183,6 +190,7 @@ class TcuController:
         self._lockup_from_torque = 0.0
         self._lockup_from_mm = 0.0
         self._lockup_from_clutch_nm = 0.0
+        self._lockup_inertia_nm = 0.0
         self._lockup_soft_end_s: float | None = None  # elapsed LOCKUP time when the soft close ended
         self._slip_ref = 0.0
         self._torque_ref = 0.0
@@ -569,9 +577,15 @@ class TcuController:
                 self._last = out
                 return out
             self._lockup_from_torque = cmd.input_torque_nm
+            # the inertia torque the commands spent on the slip deceleration (the reference's
+            # terminal rate): it vanishes the instant the clutch sticks, see lockup_inertia_step
+            rate = self.ipc.reference.sample(clock - self.ipc.t0).slip_rate_rad_s2 if self.ipc.reference else 0.0
+            self._lockup_inertia_nm = max(0.0, -self.cal.input_inertia_kg_m2 * rate) if self.config.lockup_inertia_step else 0.0
             self._lockup_from_mm = positions[plan.on_shaft]
             self._lockup_from_clutch_nm = cmd.oncoming_clutch_torque_nm
             self._lockup_soft_end_s = None if self.config.lockup_soft_rate_nm_s > 0.0 else 0.0
+            if self._lockup_soft_end_s is not None:
+                self._lockup_from_torque += self._lockup_inertia_nm
             self.ipc = None
             seq.lockup(clock)
 
@@ -587,6 +601,7 @@ class TcuController:
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
                 self._lockup_soft_end_s = e
                 self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
+                self._lockup_from_torque += self._lockup_inertia_nm
             else:
                 on_mm = self._position(soft_nm)
         if self._lockup_soft_end_s is not None:

@@ -3,7 +3,7 @@
 Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete without SAFE_STATE
 or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
 yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
-Measured: inertia phase 95 / 100 inside 0.32–0.48 s, post-lock oscillation 99 / 100.
+Measured: inertia phase 95 / 100 inside 0.32–0.48 s, post-lock oscillation 100 / 100.
 """
 
 from __future__ import annotations
@@ -51,9 +51,9 @@ def test_every_case(summary, kpi):
         "84 % of these 100 cases (2→3: 75 %, 3→4: 79 % of 24 in the first 120): plant changes land the slip like an "
         "FF error does, faster than the 25 rad/s slip loop can follow"))),
     pytest.param("lockup_shock_pct", marks=pytest.mark.xfail(strict=True, reason=(
-        "13 % of these 100 cases ≤ 5 %: the inertia torque at the 25 rad/s² terminal slip rate "
-        "and the motor's return to the driver demand step the output torque by 4–8 % even at "
-        "the nominal point, up to 47 % at light load"))),
+        "28 % of these 100 cases ≤ 5 %: the landing of the slip under plant changes "
+        "(lock-up at 100–190 rad/s², as with an FF error) steps the output torque; up to 30 % "
+        "at light load"))),
 ])
 def test_95_percent(summary, kpi):
     assert _yield(summary, kpi) >= 0.95

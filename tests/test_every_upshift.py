@@ -6,7 +6,8 @@ made once per module (``runs``) and shared by the checks. Targets (per gear pair
 
 * nominal, H∞: inertia phase 0.40 ± 0.02 s, peak jerk ≤ 5 m/s³, lock-up slip acceleration
   ≤ 50 rad/s², post-lock oscillation ≤ 2 %; shift completed, no SAFE_STATE, no overrun, the
-  observer inside its physical bound (no FaultPlausibility);
+  observer inside its physical bound; also the envelope's lock-up shock ≤ 5 % and the TCU
+  declaring LOCKUP no later than the clutch sticks;
 * 30 % FF error: H∞ second-half output-torque RMS ≤ 5 % and inertia phase 0.36–0.44 s; PD's
   second-half RMS at least twice H∞'s.
 
@@ -100,6 +101,17 @@ def test_nominal_lockup_slip_acceleration(runs, gear):
 @_xfail({})
 def test_nominal_post_lock_oscillation(runs, gear):
     assert runs(gear)["post_lock_oscillation_pct"] <= 2.0
+
+
+@_xfail({})
+def test_nominal_lockup_shock(runs, gear):
+    """Largest |T_o − T_post| in the 300 ms after the clutch sticks, within the envelope's 5 %."""
+    assert runs(gear)["lockup_shock_pct"] <= 5.0
+
+
+@_xfail({})
+def test_nominal_tcu_declares_lockup_before_the_clutch_sticks(runs, gear):
+    assert runs(gear)["lockup_declare_delay_s"] <= 0.0
 
 
 # ------------------------------------------------------------------------------ 30 % FF error
