@@ -1,4 +1,4 @@
-"""Driveline model of the parallel-hybrid dry-DCT car (DESIGN §2.1). Pure: no clock, no bus.
+"""Driveline model of the parallel-hybrid dry-DCT car (docs/DESIGN.md §2.1). Pure: no clock, no bus.
 
 Bodies (nodes) and couplings::
 
@@ -11,8 +11,8 @@ A locked clutch and an engaged gear are rigid constraints; rigidly connected nod
 *cluster* with one speed coordinate (node speed = ratio × cluster speed; the cluster holding O
 uses ω_o). Each cluster's inertia is ``Σ J_n r_n²`` and its torque ``Σ r_n T_n`` (so with both
 gears engaged and both clutches slipping the output cluster has
-``J_t = J_o + J_s (i_1² + i_2²)``, DESIGN §2.2's J_t plus the small output inertia J_o).
-The control model of DESIGN §2.2 — re-derived from §2.1, not the seed's eq. 1, whose entries mix
+``J_t = J_o + J_s (i_1² + i_2²)``, docs/DESIGN.md §2.2's J_t plus the small output inertia J_o).
+The control model of docs/DESIGN.md §2.2 — re-derived from §2.1, not the paper's eq. 1, whose entries mix
 two referrals of J_a2,eq — is this model linearised in the inertia phase (checked in
 ``tests/test_plant_physics.py``).
 
@@ -45,6 +45,7 @@ blocking under load (a gear disengages whatever the torque), clutch drag when op
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 from .actuators import ClutchActuator, TorqueActuator, friction_coefficient
@@ -60,6 +61,7 @@ __all__ = [
     "Plant",
     "rhs",
     "TRUTH_FIELDS",
+    "TRACE_TRUTH_FIELDS",
     "SYNC_NEUTRAL",
     "SYNC_PRESYNC",
     "SYNC_SYNC",
@@ -328,6 +330,14 @@ class _Synchro:
 
 
 TRUTH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(PlantTruth))
+#: The fields :meth:`Plant.trace_values` returns, in its order.
+TRACE_TRUTH_FIELDS: tuple[str, ...] = (
+    "time_s", "engine_speed_rad_s", "input_shaft1_speed_rad_s", "input_shaft2_speed_rad_s", "wheel_speed_rad_s",
+    "vehicle_speed_m_s", "vehicle_accel_m_s2", "engine_torque_nm", "motor_torque_nm", "clutch1_torque_nm",
+    "clutch2_torque_nm", "clutch1_position_mm", "clutch2_position_mm", "clutch1_locked", "clutch2_locked",
+    "slip1_rad_s", "slip2_rad_s", "output_torque_nm", "clutch_energy_j", "clutch1_temp_c", "clutch2_temp_c",
+    "shaft1_gear", "shaft2_gear",
+)
 
 
 class Plant:
@@ -521,7 +531,7 @@ class Plant:
         self._cur_topo = None
 
     # --- one fixed step of the mechanics ---------------------------------------------------
-    def _solve(self, topo: _Topo, tq: list[float], h: float):
+    def _solve(self, topo: _Topo, tq: Sequence[float], h: float):
         """Advance speeds by ``h`` in ``topo`` with node torques ``tq`` (not applied).
 
         Returns (new cluster speeds [4], new ω_w, T_o of the step, required torques of the
@@ -778,10 +788,10 @@ class Plant:
                 req2 = treq
         # apply
         ww_new = ww_p + topo.h_jv * t_o
-        root, r = topo.root, topo.r
-        w0n = r[0] * new[root[0]]
-        w1n = r[1] * new[root[1]]
-        w2n = r[2] * new[root[2]]
+        roots, r = topo.root, topo.r
+        w0n = r[0] * new[roots[0]]
+        w1n = r[1] * new[roots[1]]
+        w2n = r[2] * new[roots[2]]
         self._work_in += t_in * (0.5 * (w[0] + w0n)) * h
         self._road += t_load * 0.5 * (ww + ww_new) * h
         d1 = wo_new - ww_new
@@ -935,6 +945,22 @@ class Plant:
             0.5 * (j[0] * w[0] * w[0] + j[1] * w[1] * w[1] + j[2] * w[2] * w[2] + j[3] * w[3] * w[3]
                    + self._jv * ww * ww),
             0.5 * self._k * th * th, self._damp, self._road, self._sync_heat,
+        )
+
+    def trace_values(self) -> tuple:
+        """The :data:`TRACE_TRUTH_FIELDS` of :meth:`truth_values`, in that order (cheaper still:
+        what a 1 ms trace row needs, without the energy balance terms)."""
+        w = self._w
+        s1, s2 = self._syn
+        heat = self._heat
+        return (
+            self._t, w[0], w[1], w[2], self._ww, self._ww * self._rw, self._accel,
+            self._engine.torque_nm, self._motor.torque_nm, self._tc[0], self._tc[1],
+            self._clutch[0].position_mm, self._clutch[1].position_mm,
+            self._locked[0], self._locked[1], w[0] - w[1], w[0] - w[2], self._t_o,
+            heat[0] + heat[1], self._temp[0], self._temp[1],
+            s1.gear if s1.state in _REPORTED else 0,
+            s2.gear if s2.state in _REPORTED else 0,
         )
 
     def truth(self) -> PlantTruth:

@@ -1,4 +1,4 @@
-"""Sensor models: truth → readings in CAN units, quantised at the DBC resolution (DESIGN §4).
+"""Sensor models: truth → readings in CAN units, quantised at the DBC resolution (docs/DESIGN.md §4).
 
 Optional seeded Gaussian noise (std in CAN units, from :class:`PlantParams`) and fault hooks:
 ``stuck`` (reading frozen at a value, or at the current reading when ``value`` is ``None``) and
@@ -134,7 +134,7 @@ class SensorModel:
                 for name, (kind, value) in self._faults.items():
                     i = _INDEX[name]
                     if kind == "offset":
-                        out[i] = out[i] + value  # type: ignore[operator]
+                        out[i] = out[i] + value
                     else:
                         if name not in self._stuck_value:
                             self._stuck_value[name] = out[i]  # freeze at the first reading

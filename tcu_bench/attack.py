@@ -460,7 +460,9 @@ def default_cases() -> list[AttackCase]:
     from tcu_service.node import TcuNode  # noqa: F401 - import cost outside the case timing
 
     codec = CanCodec()
-    rx_and_tx = [codec.spec(n).frame_id for n in M.PLANT_TO_TCU] + list(codec.ids_sent_by("TCU"))
+    # every ID the TCU knows: its receive and send messages and its diagnostic (ISO-TP) IDs
+    rx_and_tx = sorted({codec.spec(n).frame_id for n in (*M.PLANT_TO_TCU, *M.TCU_TO_PLANT)}
+                       | {d.frame_id for d in codec.diagnostic_specs})
     D = 0.010
     cases = [
         AttackCase("bit_flip_1", "1 random bit flipped in every ESC_WheelSpeeds frame for 30 ms (CRC left wrong)",
@@ -472,7 +474,7 @@ def default_cases() -> list[AttackCase]:
         AttackCase("dlc_mismatch", "EMS_Engine sent with DLC 7 for 30 ms",
                    (F("bad_length", EMS, T0, 0.03, length=7),), "rejected (length), FaultE2E, no SAFE_STATE",
                    e2e_or_timeout, T0, 0.04, watch=(EMS,), must_not_safe=True),
-        AttackCase("unknown_ids", "every 11-bit ID not in the TCU's RX/TX list, once, at 0.3 s (2037 frames)",
+        AttackCase("unknown_ids", "every 11-bit ID not in the TCU's RX/TX/diagnostic list, once, at 0.3 s (2034 frames)",
                    (), "ignored (UNKNOWN_ID), no fault bit, no SAFE_STATE", lambda v: True, T0, 0.0,
                    inject=_unknown_id_injector(rx_and_tx, T0), must_not_safe=True, check=_no_flags_check),
         AttackCase("drop_1", "1 TSS_Shafts frame dropped", (F("drop", TSS, T0, 1 * D),),

@@ -1,4 +1,4 @@
-"""Shift-quality KPIs (DESIGN §6.2) computed from a 1 ms trace (DESIGN §6.3).
+"""Shift-quality KPIs (docs/DESIGN.md §6.2) computed from a 1 ms trace (docs/DESIGN.md §6.3).
 
 Everything here is a pure function of the trace columns (plant truth plus the TCU-side columns
 held between its 10 ms cycles) and a few facts about the run (scenario, controller, gears), so a
@@ -19,7 +19,7 @@ Inertia phase
     Starts at the *release of the off-going clutch*, i.e. the start of the speed change: the
     first row after ``t_shift`` where ``|slip_off| > 1 rpm`` is found, then the start is the last
     row at or before it where ``|slip_off| ≤ 0.01 rpm`` (the clutch was still stuck). The backward
-    search matters: the seed's slip reference starts with zero slip acceleration, so the slip
+    search matters: the paper's slip reference starts with zero slip acceleration, so the slip
     departs from zero cubically and a plain 1 rpm threshold would start the phase 20–60 ms late.
     If the off-going clutch was never stuck after ``t_shift`` the TCU's first ``INERTIA_PHASE``
     row is used instead (``inertia_start_source`` says which).
@@ -135,7 +135,7 @@ PHASE_SAFE = "SAFE_STATE"
 #: TCU_Status — is not)
 SHIFT_PHASES = ("PRESELECT", PHASE_TORQUE, PHASE_INERTIA, PHASE_LOCKUP)
 
-#: Every key of DESIGN §6.2, in contract order.
+#: Every key of docs/DESIGN.md §6.2, in contract order.
 KPI_KEYS: tuple[str, ...] = (
     "scenario",
     "controller",
@@ -318,7 +318,7 @@ def first_hold_below(t: np.ndarray, x: np.ndarray, level: float, hold_s: float, 
 
 
 def shaft_of_gear(gear: int) -> int:
-    """Odd gears on shaft 1, even gears on shaft 2 (DESIGN §2.3)."""
+    """Odd gears on shaft 1, even gears on shaft 2 (docs/DESIGN.md §2.3)."""
     return 1 if gear % 2 == 1 else 2
 
 
@@ -345,7 +345,7 @@ def compute_kpis(
     sim_time_s: float | None = None,
     wall_time_s: float | None = None,
 ) -> dict[str, Any]:
-    """All DESIGN §6.2 KPIs (contract keys first, then :data:`EXTRA_KPI_KEYS`)."""
+    """All docs/DESIGN.md §6.2 KPIs (contract keys first, then :data:`EXTRA_KPI_KEYS`)."""
     t = _col(trace, "time_s")
     phases = _phases(trace)
     n = len(t)

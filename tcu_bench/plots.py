@@ -1,12 +1,12 @@
 """Figures of the bench (matplotlib, Agg backend, no display needed).
 
-- :func:`plot_shift` → ``shift.png``: the seed's Fig. 4 panels (a) clutch actuator positions
+- :func:`plot_shift` → ``shift.png``: the paper's Fig. 4 panels (a) clutch actuator positions
   (command and actual), (b) torques (engine, motor, clutch 1, clutch 2), (c) angular speeds
   (engine, input shafts), (d) on-coming clutch slip with its reference, (e) output-shaft torque
   (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass), and the
-  seed's Figs 8–9 split: (g) on-coming clutch and (h) motor torque commands into feed-forward and
+  paper's Figs 8–9 split: (g) on-coming clutch and (h) motor torque commands into feed-forward and
   feedback (inertia phase).
-- :func:`plot_compare` → ``compare.png``: the seed's Figs 6–9 on one page, H∞ (left) and PD
+- :func:`plot_compare` → ``compare.png``: the paper's Figs 6–9 on one page, H∞ (left) and PD
   (right), feed-forward error 0 (solid) and 0.3 (dashed): torques, slip, output torque and the
   clutch-2 torque command ``T_c2,d``.
 
@@ -99,8 +99,8 @@ def _plot(ax, t, y, *args, **kw):
 
 
 def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: str | Path, title: str = "") -> None:
-    """Write the shift figure to ``path``: the seed's Fig. 4 panels (a)–(f) and the FF / FB split of
-    the on-coming clutch and motor commands (g)–(h), as in the seed's Figs 8–9."""
+    """Write the shift figure to ``path``: the paper's Fig. 4 panels (a)–(f) and the FF / FB split of
+    the on-coming clutch and motor commands (g)–(h), as in the paper's Figs 8–9."""
     t = np.asarray(trace["time_s"], dtype=float)
     lo, hi = _window(trace, kpis)
     m = (t >= lo) & (t <= hi)
@@ -154,7 +154,7 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     f.set_ylabel("jerk [m/s³]")
     f.set_title("(f) vehicle jerk")
 
-    # the seed's Figs 8–9: how much of each command is feed-forward and how much feedback
+    # the paper's Figs 8–9: how much of each command is feed-forward and how much feedback
     _plot(gc, tm, g("clutch_on_torque_cmd_nm"), "k-", lw=1.0, label="command")
     _plot(gc, tm, g("clutch_on_torque_ff_nm"), "C0--", label="feed-forward")
     _plot(gc, tm, g("clutch_on_torque_fb_nm"), "C3-", label="feedback")

@@ -25,6 +25,11 @@ class ServiceConfig:
     gc_mode: str = "freeze"
     timing_log: str | None = None
     rt_priority: int | None = None
+    # diagnostics (UDS over ISO-TP on the same bus; docs/DIAGNOSTICS.md)
+    diagnostics: bool = True
+    dtc_store: str | None = None  # None: the per-user default store
+    vin: str | None = None
+    diag_secret: str | None = None
 
     def __post_init__(self) -> None:
         from tcu_service.errors import ConfigError

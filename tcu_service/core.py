@@ -1,4 +1,4 @@
-"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (DESIGN §1.2, §3.3, §4.2).
+"""Pure TCU core: ``TcuController.step(inputs, t_s) -> TcuOutputs`` (docs/DESIGN.md §1.2, §3.3, §4.2).
 
 Composes the reaction ladder (:mod:`tcu_service.reactions`), the shift sequencer
 (:mod:`tcu_service.sequencer`), the output-torque observer, the inertia-phase controller
@@ -68,7 +68,7 @@ class CoreConfig:
     # slip reference lands smoothly at a terminal rate (``inertia_slip_profile``).
     inertia_time_lead_s: float = 0.0
     # Output-torque reference of the inertia phase (reference shaping for jerk): no mid-phase hump
-    # (β = 0; the seed's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
+    # (β = 0; the paper's 5 % hump raised the peak jerk 5.6 → 6.1 m/s³ on upshift_1_2), a cosine
     # transition (peak rate π/2·ΔT/T, the lowest of the zero-end-rate shapes; quintic: 1.875·ΔT/T)
     # spanning the whole *measured* inertia-phase target (not the shortened slip reference), since
     # vehicle jerk is proportional to the output-torque rate.

@@ -1,4 +1,4 @@
-"""The TCU's only module that names TX signals (DESIGN §1.2): ``create_<message>()`` → ``can.Message``.
+"""The TCU's only module that names TX signals (docs/DESIGN.md §1.2): ``create_<message>()`` → ``can.Message``.
 
 Each function encodes one frame with E2E protection through an
 :class:`hevcan.codec.E2ETransmitter` (the alive counter advances per frame).
@@ -79,6 +79,7 @@ def create_status(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> can.
         "FaultTiming": int(f.timing),
         "CycleOverruns": int(min(out.cycle_overruns, r["CycleOverruns"][1])),
         "E2EErrorCount": int(min(out.e2e_error_count, r["E2EErrorCount"][1])),
+        "DtcEventCount": int(min(out.dtc_event_count, r["DtcEventCount"][1])),
     }, t_s)
 
 

@@ -1,4 +1,4 @@
-"""Value types of the TCU data flow (DESIGN §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
+"""Value types of the TCU data flow (docs/DESIGN.md §1.2): ``TcuInputs`` → controller → ``TcuOutputs``.
 
 All quantities are SI (rad/s, N·m, m/s, s) except actuator strokes in mm, which is what the CAN
 matrix carries. Both dataclasses are frozen: a snapshot is taken once per 10 ms cycle and never
@@ -13,6 +13,8 @@ import enum
 import functools
 import math
 from dataclasses import dataclass, field
+
+from hevcan.fastinit import fast_init
 
 
 class ShiftPhase(enum.IntEnum):
@@ -45,6 +47,7 @@ class ControllerMode(enum.IntEnum):
         return self.name.lower()
 
 
+@fast_init
 @dataclass(frozen=True)
 class InputValidity:
     """Validity of one input message (all its signals share it) at the snapshot time.
@@ -59,7 +62,7 @@ class InputValidity:
         0 while valid; otherwise the time since the last *good* frame of the message — one that
         passed the length, CRC and range checks and whose counter was not REPEATED
         (:meth:`hevcan.supervision.MessageStatus.invalid_for_s`; ∞ if none ever arrived).
-        The 100 ms rule of DESIGN §4.2 compares this value: it runs while the message is silent,
+        The 100 ms rule of docs/DESIGN.md §4.2 compares this value: it runs while the message is silent,
         corrupted or frozen, not while intact frames arrive and the E2E_SM is still recovering.
     e2e_fault : bool
         Invalid although frames keep arriving (CRC / sequence / length / range errors), as
@@ -81,6 +84,7 @@ INVALID = InputValidity()
 VALID = InputValidity(valid=True, ever_valid=True, stale_s=0.0, e2e_fault=False)
 
 
+@fast_init
 @dataclass(frozen=True)
 class TcuInputs:
     """Snapshot of everything the TCU reads from the bus, in SI units (one per 10 ms cycle).
@@ -168,9 +172,10 @@ class TcuInputs:
         return self.clutch1_position_mm if clutch == 1 else self.clutch2_position_mm
 
 
+@fast_init
 @dataclass(frozen=True)
 class FaultFlags:
-    """One-bit faults of ``TCU_Status`` (DESIGN §4.2)."""
+    """One-bit faults of ``TCU_Status`` (docs/DESIGN.md §4.2)."""
 
     rx_timeout: bool = False
     e2e: bool = False
@@ -182,6 +187,7 @@ class FaultFlags:
     timing: bool = False
 
 
+@fast_init
 @dataclass(frozen=True)
 class TcuOutputs:
     """Everything the TCU writes in one cycle (commands, status, debug), SI units / mm."""
@@ -208,6 +214,7 @@ class TcuOutputs:
     faults: FaultFlags = field(default_factory=FaultFlags)
     cycle_overruns: int = 0
     e2e_error_count: int = 0
+    dtc_event_count: int = 0  # DTC events since start (the fault memory, tcu_service.diag)
     # TCU_ControlDebug
     slip_estimate_rad_s: float = 0.0
     slip_reference_rad_s: float = 0.0

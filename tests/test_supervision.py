@@ -218,7 +218,7 @@ def test_frame_just_after_the_tick_is_not_missing(sup, make_frame) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# the 100 ms clock runs from the last good frame (issue 8; DESIGN §4.2 as decided by the lead)
+# the 100 ms clock runs from the last good frame (docs/DESIGN.md §4.2)
 # ---------------------------------------------------------------------------------------------
 def _crc_valid_frame(codec, name, values, counter):
     """A CRC-valid frame of ``name`` with an explicit counter and possibly out-of-range values."""
@@ -450,6 +450,7 @@ def test_undecodable_wrong_sequence_frame_is_not_good(codec, sup, make_frame, mo
         raise ValueError("undecodable")
 
     monkeypatch.setattr(codec, "decode", boom)
+    monkeypatch.setattr(codec, "decode_checked", boom)  # the supervisor decodes and range-checks in one call
     assert sup.on_message(jumped, 0.03) is FrameVerdict.WRONG_SEQUENCE
     assert sup.on_message(make_frame(name), 0.04) is FrameVerdict.RANGE_ERROR
     monkeypatch.undo()

@@ -66,7 +66,7 @@ def test_carstate_before_any_frame_is_invalid(codec):
 
 
 def test_only_carstate_and_tcucan_name_dbc_signals(codec):
-    """DESIGN §1.2: one module per side names RX signals, one names TX signals."""
+    """docs/DESIGN.md §1.2: one module per side names RX signals, one names TX signals."""
     import pathlib
 
     import tcu_service
@@ -457,7 +457,7 @@ def _lost(stale):
 
 
 def test_rest_bus_lost_outside_a_shift_waits_instead_of_safe_state(controller_factory):
-    """Issue 7 item 2: the other side restarts while the TCU is in a fixed gear."""
+    """The other side restarts while the TCU is in a fixed gear."""
     sim = _Sim(controller_factory("pd"))
     for _ in range(3):
         sim.step()

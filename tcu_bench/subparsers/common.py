@@ -40,6 +40,14 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--list-keys", action="store_true", help="list the --set keys and exit")
 
 
+def summary_keys() -> tuple[str, ...]:
+    """The KPIs the run commands print: the docs/DESIGN.md §6.2 keys plus three extras."""
+    from tcu_bench import kpis as K
+
+    return tuple(K.KPI_KEYS) + ("torque_rms_error_second_half_nm", "torque_rms_error_second_half_pct",
+                                "pre_shift_output_torque_nm")
+
+
 def list_keys() -> int:
     from plant_emulator.scenario import valid_keys
 
@@ -136,5 +144,5 @@ def print_times(loop_s: float | None, sim_s: float | None = None) -> None:
         parts.append(f"simulated {sim_s:.3f} s in {loop_s:.3f} s of loop wall time ({sim_s / loop_s:.1f}x real time)"
                      if loop_s > 0 else f"simulated {sim_s:.3f} s")
     if whole is not None:
-        parts.append(f"whole command {whole:.2f} s (start-up, imports, design and files included)")
+        parts.append(f"whole command {whole:.2f} s (Python start-up, imports and output files included)")
     print("; ".join(parts))
