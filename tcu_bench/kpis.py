@@ -494,8 +494,8 @@ def compute_kpis(
     # lock-up shock: output torque around the instant the on-coming clutch sticks
     if i_start is not None:
         lock_col = f"clutch{on}_locked"
-        stuck = (_col(trace, lock_col) > 0.5) if lock_col in trace else (np.abs(slip_on) <= RELEASE_STUCK_RAD_S)
-        idx = np.nonzero(stuck & (np.arange(n) >= i_start))[0]
+        on_stuck = (_col(trace, lock_col) > 0.5) if lock_col in trace else (np.abs(slip_on) <= RELEASE_STUCK_RAD_S)
+        idx = np.nonzero(on_stuck & (np.arange(n) >= i_start))[0]
         if idx.size:
             t_stick = float(t[int(idx[0])])
             out["t_stick_s"] = _r(t_stick)

@@ -254,6 +254,7 @@ class InertiaPhaseControl:
         the clamp (clutch μ off its calibration); time-out as in :meth:`step`."""
         rate = self._slip_rate
         small = abs(rate) < self.lockup_slip_rate_rad_s2
+        assert self.stick_slip_rad_s is not None
         stuck = abs(slip) <= self.stick_slip_rad_s and small
         crossing = slip < self.lockup_slip_rad_s and slip + rate * 2.0 * self.ts_s <= 0.0
         landed = (tau >= self.duration_s + self.landing_grace_s

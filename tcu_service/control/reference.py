@@ -217,7 +217,7 @@ class InertiaReference:
             raise ValueError(f"torque_profile must be 'quintic' or 'cosine', got {self.torque_profile!r}")
         if self.torque_duration_s is not None and not self.torque_duration_s > 0:
             raise ValueError(f"torque_duration_s must be > 0, got {self.torque_duration_s}")
-        landing = None
+        landing: _SoftLanding | _SmoothLanding | None = None
         if self.profile == "soft_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
             landing = _solve_soft_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
                                           self.rise_fraction, self.landing_fraction, self.landing_offset_rad_s)
