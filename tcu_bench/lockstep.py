@@ -98,7 +98,14 @@ TCU_COLUMNS: tuple[str, ...] = (
     "tcu_target_gear",
     "tcu_cycle_overruns",
     "tcu_e2e_errors",
+    "motor_torque_ff_nm",
+    "motor_torque_fb_nm",
+    "clutch_on_torque_cmd_nm",
+    "clutch_on_torque_ff_nm",
+    "clutch_on_torque_fb_nm",
 )
+
+_NO_SPLIT = (math.nan,) * 5
 
 
 def tcu_values(out) -> tuple:
@@ -119,7 +126,19 @@ def tcu_values(out) -> tuple:
         out.target_gear,
         out.cycle_overruns,
         out.e2e_error_count,
-    )
+    ) + ff_fb_values(out)
+
+
+def ff_fb_values(out) -> tuple:
+    """Feed-forward / feedback split of the motor and on-coming clutch commands (the seed's
+    Figs 8–9), NaN outside the inertia phase: ``motor_torque_ff/fb_nm``, ``clutch_on_torque_cmd/
+    ff/fb_nm``. Motor FF = input-torque FF − the engine torque the TCU worked with."""
+    if not out.feedforward_active:
+        return _NO_SPLIT
+    clutch_cmd = out.clutch1_torque_cmd_nm if out.target_gear % 2 else out.clutch2_torque_cmd_nm
+    engine = out.input_torque_request_nm - out.motor_torque_request_nm
+    return (out.input_torque_ff_nm - engine, out.input_torque_request_nm - out.input_torque_ff_nm,
+            clutch_cmd, out.oncoming_clutch_torque_ff_nm, clutch_cmd - out.oncoming_clutch_torque_ff_nm)
 
 
 def trace_columns(plant_columns: Sequence[str]) -> list[str]:

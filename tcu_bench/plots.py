@@ -3,7 +3,9 @@
 - :func:`plot_shift` → ``shift.png``: the paper's Fig. 4 panels (a) clutch actuator positions
   (command and actual), (b) torques (engine, motor, clutch 1, clutch 2), (c) angular speeds
   (engine, input shafts), (d) on-coming clutch slip with its reference, (e) output-shaft torque
-  (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass).
+  (plant truth) with reference and observer estimate, (f) vehicle jerk (10 Hz low-pass), and the
+  paper's Figs 8–9 split: (g) on-coming clutch and (h) motor torque commands into feed-forward and
+  feedback (inertia phase).
 - :func:`plot_compare` → ``compare.png``: the paper's Figs 6–9 on one page, H∞ (left) and PD
   (right), feed-forward error 0 (solid) and 0.3 (dashed): torques, slip, output torque and the
   clutch-2 torque command ``T_c2,d``.
@@ -28,7 +30,8 @@ from . import kpis as K  # noqa: E402
 # deterministic PNG metadata (no matplotlib version / date churn)
 _PNG_META = {"Software": None}
 # legend corner per panel of plot_shift (a)…(f), where the traces of a power-on upshift leave room
-_SHIFT_LEGEND_LOC = ("center left", "lower left", "lower right", "upper right", "lower left", "lower left")
+_SHIFT_LEGEND_LOC = ("center left", "lower left", "lower right", "upper right", "lower left", "lower left",
+                     "upper right", "lower left")
 _SHIFT_MARGINS = {"left": 0.07, "right": 0.985, "bottom": 0.055, "top": 0.93, "wspace": 0.2, "hspace": 0.18}
 
 
@@ -96,7 +99,8 @@ def _plot(ax, t, y, *args, **kw):
 
 
 def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: str | Path, title: str = "") -> None:
-    """Write the six-panel shift figure (the paper's Fig. 4 layout) to ``path``."""
+    """Write the shift figure to ``path``: the paper's Fig. 4 panels (a)–(f) and the FF / FB split of
+    the on-coming clutch and motor commands (g)–(h), as in the paper's Figs 8–9."""
     t = np.asarray(trace["time_s"], dtype=float)
     lo, hi = _window(trace, kpis)
     m = (t >= lo) & (t <= hi)
@@ -107,8 +111,8 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
         return None if a is None else a[m]
 
     on = _on_coming(kpis, trace)
-    fig, axes = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
-    (a, b), (c, d), (e, f) = axes
+    fig, axes = plt.subplots(4, 2, figsize=(12, 13), sharex=True)
+    (a, b), (c, d), (e, f), (gc, gm) = axes
 
     _plot(a, tm, g("clutch1_position_mm"), "C0-", label="clutch 1")
     _plot(a, tm, g("clutch1_position_cmd_mm"), "C0--", lw=0.9, label="clutch 1 cmd")
@@ -150,13 +154,26 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     f.set_ylabel("jerk [m/s³]")
     f.set_title("(f) vehicle jerk")
 
+    # the paper's Figs 8–9: how much of each command is feed-forward and how much feedback
+    _plot(gc, tm, g("clutch_on_torque_cmd_nm"), "k-", lw=1.0, label="command")
+    _plot(gc, tm, g("clutch_on_torque_ff_nm"), "C0--", label="feed-forward")
+    _plot(gc, tm, g("clutch_on_torque_fb_nm"), "C3-", label="feedback")
+    gc.set_ylabel("torque [N·m]")
+    gc.set_title("(g) on-coming clutch torque command: FF / FB")
+    _plot(gm, tm, g("motor_torque_cmd_nm"), "k-", lw=1.0, label="command")
+    _plot(gm, tm, g("motor_torque_ff_nm"), "C0--", label="feed-forward")
+    _plot(gm, tm, g("motor_torque_fb_nm"), "C3-", label="feedback")
+    gm.set_ylabel("torque [N·m]")
+    gm.set_title("(h) motor torque command: FF / FB")
+
     # fixed legend corners and margins: loc="best" and tight_layout cost more than the rest of the
     # figure (both search over every drawn point / text extent)
     window = {"time_s": tm, "shift_phase": np.asarray(trace["shift_phase"], dtype=object)[m]}
     for i, (ax, loc) in enumerate(zip(axes.flat, _SHIFT_LEGEND_LOC)):
         _phase_marks(ax, window, names=i < 2)
         ax.grid(True, lw=0.3)
-        ax.legend(fontsize=7, loc=loc)
+        if ax.get_legend_handles_labels()[0]:  # (g)/(h) are empty for traces without the FF/FB split
+            ax.legend(fontsize=7, loc=loc)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     if kpis:

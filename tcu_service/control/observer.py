@@ -26,6 +26,7 @@ inertia phase (upshift_2_3: +55 N·m frozen, true correction 0).
 
 Discrete (ZOH at ``Ts``) current-estimator form (matrices made offline by
 :mod:`tcu_design.observer`, loaded from the design files); poles placed at continuous −60, −70, −80, −90 rad/s
+(modes of the model already faster than that are kept: :func:`tcu_design.observer.observer_poles_z`)
 (``z = e^{pTs}``): **observer bandwidth 60 rad/s** (slowest error mode), above the 10 rad/s torque
 loop and ≈ the 75 rad/s shaft mode, below Nyquist (314 rad/s). Noise: with the CAN resolutions
 (wheel speed 0.03125 km/h ≈ 0.029 rad/s, shaft speed 0.25 rpm / ratio) modelled as uniform
