@@ -24,8 +24,12 @@ while they load is already handled).
 
 from __future__ import annotations
 
+import contextlib
+import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -47,6 +51,32 @@ exit codes (the same in every program of this project):
   3    the CAN bus could not be opened
   130  interrupted before the run started, or a second Ctrl-C in shutdown
   141  output pipe closed early (e.g. | head)"""
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Hold SIGINT (Ctrl-C) for the duration of the block; one that arrives meanwhile is delivered
+    (``KeyboardInterrupt``) as the block ends.
+
+    For third-party imports: asammdf, which python-can imports at ``import can`` whenever it is
+    installed, wraps optional imports in a bare ``except:`` and so swallows a Ctrl-C that lands
+    there — the command would then run on as if nothing had been pressed.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def import_deferring_interrupts(*modules: str) -> None:
+    """Import ``modules`` with Ctrl-C held (:func:`interrupts_deferred`)."""
+    with interrupts_deferred():
+        for name in modules:
+            importlib.import_module(name)
 
 
 class CliError(HevcanError):

@@ -42,6 +42,10 @@ def _main(argv: Sequence[str] | None) -> int:
 
         parser.print_usage(sys.stderr)
         raise UsageError("a command is required (run)")
+    # python-can (every command uses it) may import asammdf, which swallows a Ctrl-C in its imports
+    from hevcan.cliutil import import_deferring_interrupts
+
+    import_deferring_interrupts("can")
     return int(args.func(args))
 
 

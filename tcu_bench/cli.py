@@ -83,6 +83,10 @@ def _main(argv: Sequence[str] | None) -> int:
     if extra and not getattr(args, "passthrough", False):
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     args.extra = extra
+    # python-can (every command uses it) may import asammdf, which swallows a Ctrl-C in its imports
+    from hevcan.cliutil import import_deferring_interrupts
+
+    import_deferring_interrupts("can")
     try:
         return int(args.func(args))
     except (KeyboardInterrupt, BrokenPipeError, SystemExit):

@@ -32,6 +32,10 @@ def build_parser():
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    # python-can (every command uses it) may import asammdf, which swallows a Ctrl-C in its imports
+    from hevcan.cliutil import import_deferring_interrupts
+
+    import_deferring_interrupts("can")
     return int(args.func(args))
 
 
