@@ -27,9 +27,9 @@ KEYS = ("shift_completed", "safe_state", "inertia_phase_s", "peak_jerk_m_s3", "l
 
 
 def _one(case: tuple) -> dict:
+    from plant_emulator.scenario import apply_overrides
     from tcu_bench.lockstep import run_case
     from tcu_bench.nominal_point import nominal_point_scenario
-    from plant_emulator.scenario import apply_overrides
 
     name, gear, controller, ff, overrides = case
     sc = apply_overrides(nominal_point_scenario(gear), overrides)

@@ -17,8 +17,8 @@ of the signal matrix (``specs``, ``names_sent_by``, ``spec``) and listed in ``di
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
 import functools
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 

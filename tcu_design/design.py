@@ -38,9 +38,9 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from tcu_service.calibration import Calibration
 from tcu_design.model import DrivelineParams, sampled_plant_with_delay, validate_gear_pair
 from tcu_design.ncfsyn import NcfsynResult, ncfsyn
+from tcu_service.calibration import Calibration
 
 __all__ = [
     "CornerResult",

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from tcu_service.control.inertia import InertiaPhaseControl
 from tcu_design.model import DrivelineParams, control_model
+from tcu_service.control.inertia import InertiaPhaseControl
 
 __all__ = ["ShiftResult", "simulate_inertia_phase"]
 

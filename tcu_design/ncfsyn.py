@@ -297,7 +297,7 @@ def loop_shaping_norm(G: control.StateSpace, K: control.StateSpace, n_freq: int 
         Peak maximum singular value (dimensionless).
     """
     discrete = control.isdtime(G, strict=True)
-    p, m = G.noutputs, G.ninputs
+    p = G.noutputs
 
     mats = [tuple(np.atleast_2d(np.asarray(M, dtype=float)) for M in (S.A, S.B, S.C, S.D)) for S in (G, K)]
 

@@ -26,8 +26,8 @@ import control
 import numpy as np
 
 from hevcan.cliutil import UsageError, run_main
-from tcu_service.calibration import NOMINAL, Calibration
 from tcu_design.design import InertiaDesign, crossover_frequencies, design_inertia_controller
+from tcu_service.calibration import NOMINAL, Calibration
 from tcu_service.subparsers.design import add_arguments, config_from_args
 
 __all__ = ["design_to_json", "main", "report"]

@@ -46,7 +46,7 @@ from tcu_service.control.designfile import load_designs
 from tcu_service.control.inertia import InertiaPhaseControl
 from tcu_service.control.observer import OutputTorqueObserver
 from tcu_service.reactions import ReactionLadder, Reactions
-from tcu_service.sequencer import SequencerTiming, ShiftSequencer
+from tcu_service.sequencer import SequencerTiming, ShiftPlan, ShiftSequencer
 from tcu_service.types import ControllerMode, ShiftPhase, TcuInputs, TcuOutputs
 
 
@@ -359,7 +359,7 @@ class TcuController:
                  actuator: bool = False, slip_gear: int = 0) -> TcuOutputs:
         """Assemble ``TcuOutputs``; ``input_torque`` None = no torque intervention."""
         active = input_torque is not None
-        if active:
+        if input_torque is not None:
             motor = input_torque - inputs.engine_torque_nm
             self._cmd_input_torque = input_torque
         else:
@@ -472,7 +472,8 @@ class TcuController:
                 refused = requested != seq.current_gear
                 actuator = seq.blocked_target is not None and requested == seq.blocked_target
                 return self._fixed(inputs, r, refused, actuator)
-            plan = seq.start_shift(requested, clock)
+            plan: ShiftPlan | None = seq.start_shift(requested, clock)
+            assert plan is not None
             target = inputs.inertia_time_target_s or self.config.default_inertia_time_s
             duration = max(self.config.min_inertia_reference_s, target - self.config.inertia_time_lead_s)
             self.ipc = InertiaPhaseControl(self.cal, plan.from_gear, plan.to_gear, self.mode.kind,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import enum
 import functools
 import math
+from typing import Literal
 from dataclasses import dataclass, field
 
 from hevcan.fastinit import fast_init
@@ -43,8 +44,8 @@ class ControllerMode(enum.IntEnum):
             raise ValueError(f"controller must be 'hinf' or 'pd', got {kind!r}") from None
 
     @property
-    def kind(self) -> str:
-        return self.name.lower()
+    def kind(self) -> Literal["hinf", "pd"]:
+        return "hinf" if self is ControllerMode.HINF else "pd"
 
 
 @fast_init

@@ -8,7 +8,6 @@ import control
 import numpy as np
 import pytest
 
-from tcu_service.calibration import NOMINAL
 from tcu_design.design import (
     closed_loop_A,
     crossover_frequencies,
@@ -17,6 +16,7 @@ from tcu_design.design import (
 )
 from tcu_design.model import DrivelineParams, control_model, sampled_plant_with_delay
 from tcu_design.report import main as design_main
+from tcu_service.calibration import NOMINAL
 from tcu_service.cli import main as tcu_service_main
 
 

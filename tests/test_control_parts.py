@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from tcu_service.calibration import NOMINAL, ClutchMapCalibration
-from tcu_service.control.clutchmap import ClutchMap
 from tcu_design.design import design_inertia_controller
 from tcu_design.linear_sim import simulate_inertia_phase
 from tcu_design.model import DrivelineParams, control_model
 from tcu_design.observer import design_observer
 from tcu_design.pd import default_pd_gains
+from tcu_service.calibration import NOMINAL, ClutchMapCalibration
+from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.control.feedforward import FeedForward
 from tcu_service.control.inertia import InertiaPhaseControl
 from tcu_service.control.pd import DecentralisedPD
@@ -251,7 +251,7 @@ def test_observer_freezes_settled_mean_of_road_load_correction():
     q = 0.03125 / 3.6 / NOMINAL.wheel_radius_m
     _, x = _simulate_shaft(obs, j_eff, lambda i: i2 * 80.0, lambda i: i2 * 80.0, 250.0, 100.0, 120,
                            locked_gear=2, quantum=q)
-    last, mean = obs.disturbance_nm, obs.wheel_correction_nm
+    mean = obs.wheel_correction_nm
     obs.update(x[0], x[1], i2 * 80.0, 100.0, locked_gear=None)
     assert obs.frozen_other == pytest.approx(mean)
     assert abs(mean + 150.0) < 10.0  # the true correction (road load 250 vs 100 believed)
