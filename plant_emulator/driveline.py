@@ -904,6 +904,28 @@ class Plant:
         self._t = t_s + self._dt
         self._truth = None
 
+    def step_actuators(self, u: PlantInputs) -> None:
+        """Advance only the actuators ``params.dt_s`` toward ``u``; the driveline stays where it is.
+
+        The clutch actuators and the engine and motor torque sources move as in :meth:`step`
+        (same substeps, the motor limit at the present input speed); speeds, shaft twist,
+        synchronisers, lock states, temperatures and the plant time do not change. This is the
+        emulator's start-up hold: the ECUs' hardware follows its commands while the car is held
+        at scenario time 0. The clutch capacities are re-evaluated at the present slip, so
+        :meth:`truth` reports what the moved clutches can carry."""
+        h = self._h
+        c1, c2 = self._clutch
+        lim = self._tm_limit = self._motor_limit(self._w[0])
+        for _ in range(self._nsub):
+            c1.step(u.clutch1_position_cmd_mm, h)
+            c2.step(u.clutch2_position_cmd_mm, h)
+            self._engine.step(u.engine_torque_request_nm, 0.0, self._te_max, h)
+            self._motor.step(u.motor_torque_request_nm, -lim, lim, h)
+        w = self._w
+        self._cap[0] = self._capacity(0, w[0] - w[1])
+        self._cap[1] = self._capacity(1, w[0] - w[2])
+        self._truth = None
+
     def sensors(self) -> SensorReadings:
         """Sensor readings now (CAN units, DBC-quantised, with noise and sensor faults)."""
         w = self._w

@@ -14,10 +14,15 @@
 Same scenario and seed → the same frames, byte for byte.
 
 Start-up hold (``holding=True``, used by ``plant-emulator run --wait-tcu``): the scenario clock is
-held at 0 — the plant is not advanced, the scenario's events and faults do not run, the car stays
-in its initial state — while the supervision runs and every cyclic frame is sent, until
-:meth:`release` (the service calls it once the TCU's command frames are VALID). From then on the
-scenario time is the bus time minus the release time; the frames keep their cycle and counters.
+held at 0 — the driveline is not advanced (speeds, gears, lock states), the scenario's events and
+faults do not run, the car stays in its initial state — while the supervision runs and every
+cyclic frame is sent, until :meth:`release` (the service calls it once the TCU's command frames are
+VALID). The actuators are ECU hardware, not scenario: while held, the CAS clutch actuators and the
+MCU follow every *valid* TCU command as they would at any other time (no fallback: before the first
+valid command they keep the initial positions), so what the CAS reports is what it was told — the
+TCU's clutch-tracking monitor (docs/DESIGN.md §4.2) checks exactly that and must not see a frozen
+actuator that the car would not have. From the release on the scenario time is the bus time minus
+the release time; the frames keep their cycle and counters.
 """
 
 from __future__ import annotations
@@ -190,8 +195,8 @@ class Emulator:
     def step(self, t_s: float) -> list[can.Message]:
         """Advance the plant 1 ms from bus time ``t_s``; return the frames due in this millisecond.
 
-        While :attr:`holding`, only the supervision runs and the frames are sent (plant, scenario
-        and faults wait at scenario time 0)."""
+        While :attr:`holding`, the supervision runs, the actuators follow valid commands and the
+        frames are sent (driveline, scenario and faults wait at scenario time 0)."""
         k = int(round(t_s * 1000.0))
         rx = self.rx
         if k % SUPERVISION_CYCLE_MS == 0 and k != self._last_tick_ms:
@@ -199,6 +204,7 @@ class Emulator:
             self._last_tick_ms = k
             self._cmd_dirty = True
         if self.holding:
+            self._hold_actuators(t_s)
             return self._hold_frames(k, t_s)
         ts = t_s - self.scenario_start_s  # scenario time (= t_s unless there was a start-up hold)
         self.time_s = ts
@@ -251,8 +257,26 @@ class Emulator:
                 sent[name] = sent.get(name, 0) + 1
         return out  # type: ignore[return-value]
 
+    def _hold_actuators(self, t_s: float) -> None:
+        """While held: the CAS and the MCU take every valid TCU command (a missing one keeps the
+        last, no fallback starts), and only the actuators move one step (see the module docstring)."""
+        rx = self.rx
+        st_c = rx.status(plantcan.TCU_CLUTCH_CMD)
+        if st_c.valid:
+            self.cas.update(st_c, t_s)
+        st_m = rx.status(plantcan.TCU_MOTOR_TORQUE_REQ)
+        if st_m.valid:
+            self.mcu.update_command(st_m, t_s)
+        hcu = self.hcu.update(0.0)
+        c1, c2 = self.cas.targets_mm
+        g1, g2 = self.tss.targets
+        u = PlantInputs(self.ems.update(hcu), self.mcu.request(hcu), c1, c2, g1, g2)
+        self.plant.step_actuators(u)
+        self._sensor_cache = None
+
     def _hold_frames(self, k: int, t_s: float) -> list[can.Message]:
-        """The frames due at bus millisecond ``k`` while held: the initial state, no faults."""
+        """The frames due at bus millisecond ``k`` while held: the initial driveline state and the
+        actuators where they are, no faults."""
         out: list[can.Message] = []
         sent = self._counters.frames_sent
         for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:

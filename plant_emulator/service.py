@@ -9,7 +9,8 @@ millisecond in one go — physics steps are cheap — and counts the lateness. O
 snapshot → step(s) → send, with no ``await`` in between.
 
 Start-up order (``wait_tcu_s``): with ``tcu_required = true`` the scenario clock is held at 0
-(:attr:`plant_emulator.emulator.Emulator.holding`: car in its initial state, cyclic frames sent)
+(:attr:`plant_emulator.emulator.Emulator.holding`: car in its initial state, cyclic frames sent,
+the actuators following valid TCU commands)
 until the TCU's command frames are VALID; after ``wait_tcu_s`` without them the run stops with
 ``stopped_by="no_tcu"``. At the end :meth:`EmulatorResult.problems` says whether the scenario's
 events completed (target gear reached, no SAFE_STATE, TCU not lost, TCU seen at all).
