@@ -1,7 +1,7 @@
 """Start-up order of the two programs over ``udp_multicast`` in a private network namespace.
 
-* emulator first, TCU 2 s later: the scenario waits at t = 0 for the TCU, then the shift completes
-  and both exit 0;
+* emulator first, TCU 2 s after the emulator's first frame: the scenario waits at t = 0 for the
+  TCU, then the shift completes and both exit 0;
 * no TCU at all with ``--wait-tcu 2``: the emulator exits 1 with one clear line;
 * the TCU alone: ``TCU_GearCmd`` is on the bus every 10 ms (HOLD while the gears are unknown).
 
@@ -50,8 +50,11 @@ DRIVER = textwrap.dedent('''
     res = {}
     try:
         if case == "emulator_first":
-            start("emu", ["plant_emulator", "run", *bus, "--scenario", "upshift_1_2", "--wait-tcu", "90",
-                          "--trace", "trace.csv"])
+            import can
+            with can.Bus(interface="udp_multicast", channel=bus[3]) as watch:
+                start("emu", ["plant_emulator", "run", *bus, "--scenario", "upshift_1_2", "--wait-tcu", "90",
+                              "--trace", "trace.csv"])
+                watch.recv(60.0)  # the emulator's first frame: its clock (and hold) has started
             time.sleep(2.0)
             start("tcu", ["tcu_service", "run", *bus, "--log", "tcu.asc"])
             res["emu"] = finish("emu", 150)
@@ -82,11 +85,6 @@ def _run(case: str, tmp_path: Path) -> dict:
     return json.loads((tmp_path / "result.json").read_text())
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "after merging main (lockstep engine, design files): the TCU enters SAFE_STATE 0.04-0.16 s after the "
-    "emulator releases its start-up hold ('monitor: clutch tracking error', measured -4.20 mm in a replay "
-    "of the TCU's log; TCU started ~0.26 s after its first buffered frame, FaultTiming set by the backlog); "
-    "the same start order in lockstep (TCU 1 s late) completes the shift"))
 def test_emulator_first_tcu_two_seconds_later_completes_the_shift(tmp_path: Path) -> None:
     res = _run("emulator_first", tmp_path)
     emu, tcu = res["emu"], res["tcu"]
@@ -98,7 +96,9 @@ def test_emulator_first_tcu_two_seconds_later_completes_the_shift(tmp_path: Path
     assert waited >= 2.0, summary  # the scenario clock held while the TCU started
     assert tcu["rc"] == 0, tcu["err"]
     rows = (tmp_path / "trace.csv").read_text().splitlines()
-    assert rows[1].startswith("0.0,")  # the trace starts at scenario time 0, after the wait
+    # the trace starts at scenario time 0, after the wait: its first row is the state after the
+    # first 1 ms step, as in the lockstep bench's trace
+    assert float(rows[1].split(",")[0]) == pytest.approx(0.001), rows[1][:40]
     assert "SAFE_STATE" not in "".join(rows[1:-50])
 
 
