@@ -28,8 +28,9 @@ the release time; the frames keep their cycle and counters.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import can
 
@@ -229,33 +230,32 @@ class Emulator:
 
         tx = self.tx
         saturate = self._saturate
-        frames: list[TxFrame] | list[can.Message] = []
-        for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
-            if k < delay_ms or (k - delay_ms) % cycle_ms:
-                continue
-            values = saturate(name, build())
-            if faults:
-                counter = tx.next_counter(name)
-                frames.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))  # type: ignore[arg-type]
-            else:
-                frames.append(tx.frame(name, values, t_s))  # type: ignore[arg-type]
+        out: list[can.Message] = []
         if faults:
-            processed = faults.process(frames, ts)  # type: ignore[arg-type]
-            out = []
-            for fr in processed:
+            pending: list[TxFrame] = []
+            for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+                if k < delay_ms or (k - delay_ms) % cycle_ms:
+                    continue
+                values = saturate(name, build())
+                counter = tx.next_counter(name)
+                pending.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))
+            for fr in faults.process(pending, ts):
                 faults.note_sent(fr)
                 out.append(fr.msg)
             self._counters.fault_frames = dict(faults.applied)
         else:
-            out = frames  # type: ignore[assignment]
+            for name, _spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+                if k < delay_ms or (k - delay_ms) % cycle_ms:
+                    continue
+                out.append(tx.frame(name, saturate(name, build()), t_s))
         sent = self._counters.frames_sent
         names = self._name_by_id
         for msg in out:
             rx.note_sent(msg.arbitration_id, msg.data)
-            name = names.get(msg.arbitration_id)
-            if name is not None:
-                sent[name] = sent.get(name, 0) + 1
-        return out  # type: ignore[return-value]
+            sent_name = names.get(msg.arbitration_id)
+            if sent_name is not None:
+                sent[sent_name] = sent.get(sent_name, 0) + 1
+        return out
 
     def _hold_actuators(self, t_s: float) -> None:
         """While held: the CAS and the MCU take every valid TCU command (a missing one keeps the
@@ -279,7 +279,7 @@ class Emulator:
         actuators where they are, no faults."""
         out: list[can.Message] = []
         sent = self._counters.frames_sent
-        for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+        for name, _spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
             if k < delay_ms or (k - delay_ms) % cycle_ms:
                 continue
             msg = self.tx.frame(name, self._saturate(name, build()), t_s)

@@ -12,8 +12,8 @@ from __future__ import annotations
 import enum
 import functools
 import math
-from typing import Literal
 from dataclasses import dataclass, field
+from typing import Literal
 
 from hevcan.fastinit import fast_init
 
