@@ -15,7 +15,15 @@ Per frame (``on_frame``):
   ``DIAGNOSTIC``, handed to the node's diagnostic server, never checked here; the diagnostic
   response ID is one of the node's own TX IDs like any other (another sender = intrusion);
 * a frame carrying one of our own TX IDs is an *intrusion* unless it is the exact echo of a
-  frame we sent recently (``udp_multicast`` loops our own datagrams back, docs/DESIGN.md §5);
+  frame we sent recently (``udp_multicast`` loops our own datagrams back, docs/DESIGN.md §5):
+  the same bytes as a frame of that ID sent at most ``echo_window_s`` (100 ms) before its receive
+  time. The window is a time, not a number of frames, because what delays an echo is the
+  receive path running late (a backlog, a loaded CPU), by a time; the memory of each ID is sized
+  from its DBC cycle time to hold every frame of the window. 100 ms is the input-staleness
+  budget (docs/DESIGN.md §4.2): a receive path later than that trips SAFE_STATE anyway. It is
+  shorter than one E2E counter period of a 10 ms message (16 × 10 ms), so bytes that match are
+  that very frame, not an older one with the same counter; a frame whose bytes were never sent,
+  or were sent longer ago than the window (a replay), stays an intrusion;
 * length must equal the DBC length, then the Profile 22 CRC, then the counter delta against the
   last CRC-valid counter (MaxDeltaCounter = 1): 1 → OK, 0 → REPEATED, >1 → WRONGSEQUENCE;
 * every decoded signal is range-checked against the DBC (cantools checks ranges only on encode).
@@ -37,6 +45,7 @@ and after 2 errors in 5, and VALID again after 5 clean frames (docs/DESIGN.md §
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -44,6 +53,10 @@ from enum import Enum
 
 from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
 from hevcan.fastinit import fast_init
+
+
+#: how long after its send an own frame's loop-back is still recognised as its echo (see above)
+ECHO_WINDOW_S = 0.100
 
 
 class FrameVerdict(Enum):
@@ -246,10 +259,12 @@ class RxSupervisor:
     rx_messages : names of the messages this node consumes.
     own_tx_ids : frame IDs this node sends; seeing them from the bus is an intrusion.
     config : E2E_SM configuration.
-    echo_memory : how many recently sent frames per own ID are remembered as echoes.
+    echo_memory : least number of recently sent frames remembered per own ID (the whole memory
+        of an ID without a DBC cycle time); a cyclic ID remembers every frame of the window.
     diagnostic_ids : diagnostic request IDs this node answers (verdict ``DIAGNOSTIC``).
     echo_memory_by_id : per-ID override of ``echo_memory`` (an ISO-TP response sends up to a
         block of consecutive frames back to back, all of which may loop back).
+    echo_window_s : how long after its send a frame's loop-back is still taken for its echo.
     """
 
     def __init__(
@@ -261,6 +276,7 @@ class RxSupervisor:
         echo_memory: int = 4,
         diagnostic_ids: Iterable[int] = (),
         echo_memory_by_id: Mapping[int, int] | None = None,
+        echo_window_s: float = ECHO_WINDOW_S,
     ) -> None:
         self.codec = codec
         self.config = config or E2ESmConfig()
@@ -274,7 +290,20 @@ class RxSupervisor:
         self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
         sizes = echo_memory_by_id or {}
-        self._echoes: dict[int, deque[bytes]] = {i: deque(maxlen=sizes.get(i, echo_memory)) for i in self.own_tx_ids}
+        self.echo_window_s = echo_window_s
+
+        def capacity(frame_id: int) -> int:
+            if frame_id in sizes:
+                return sizes[frame_id]
+            spec = self._own_specs.get(frame_id)
+            if spec is None or spec.cycle_time_s <= 0.0:
+                return echo_memory
+            # every frame sent within the window, plus the extra ones of a shutdown (safe frames)
+            return max(echo_memory, math.ceil(echo_window_s / spec.cycle_time_s) + 2)
+
+        #: per own ID: (send time, bytes) of its recent frames, oldest first
+        self._echoes: dict[int, deque[tuple[float, bytes]]] = {
+            i: deque(maxlen=capacity(i)) for i in self.own_tx_ids}
         self.diagnostic_ids = frozenset(diagnostic_ids)
         self._diagnostic = 0
         self._e2e_errors = 0
@@ -289,11 +318,19 @@ class RxSupervisor:
         self.last_intrusion_id: int | None = None
 
     # ------------------------------------------------------------------ TX echo memory
-    def note_sent(self, frame_id: int, data: bytes | bytearray) -> None:
-        """Remember a frame this node sent, so its loop-back echo is not taken for an intrusion."""
+    def note_sent(self, frame_id: int, data: bytes | bytearray, t_s: float) -> None:
+        """Remember a frame this node sent at ``t_s``, so its loop-back echo is not taken for an
+        intrusion while it arrives within ``echo_window_s``."""
         memory = self._echoes.get(frame_id)
         if memory is not None:
-            memory.append(bytes(data))
+            oldest = t_s - self.echo_window_s
+            while memory and memory[0][0] < oldest:
+                memory.popleft()
+            memory.append((t_s, bytes(data)))
+
+    def _is_echo(self, frame_id: int, data: bytes, t_s: float) -> bool:
+        oldest = t_s - self.echo_window_s
+        return any(sent_s >= oldest and sent == data for sent_s, sent in self._echoes[frame_id])
 
     # ------------------------------------------------------------------ per frame
     def on_frame(
@@ -322,8 +359,7 @@ class RxSupervisor:
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
         if frame_id in self.own_tx_ids:
-            memory = self._echoes[frame_id]
-            if bytes(data) in memory:
+            if self._is_echo(frame_id, bytes(data), t_s):
                 self._echo_count += 1
                 return FrameVerdict.ECHO
             self._intrusions += 1

@@ -251,7 +251,7 @@ class Emulator:
         sent = self._counters.frames_sent
         names = self._name_by_id
         for msg in out:
-            rx.note_sent(msg.arbitration_id, msg.data)
+            rx.note_sent(msg.arbitration_id, msg.data, t_s)
             name = names.get(msg.arbitration_id)
             if name is not None:
                 sent[name] = sent.get(name, 0) + 1
@@ -283,7 +283,7 @@ class Emulator:
             if k < delay_ms or (k - delay_ms) % cycle_ms:
                 continue
             msg = self.tx.frame(name, self._saturate(name, build()), t_s)
-            self.rx.note_sent(msg.arbitration_id, msg.data)
+            self.rx.note_sent(msg.arbitration_id, msg.data, t_s)
             sent[name] = sent.get(name, 0) + 1
             out.append(msg)
         return out

@@ -116,7 +116,7 @@ class TcuNode:
     def _encode(self, out: TcuOutputs, t_s: float) -> list[can.Message]:
         frames = tcucan.create_frames(self.tx, out, t_s)
         for f in frames:
-            self.supervisor.note_sent(f.arbitration_id, f.data)
+            self.supervisor.note_sent(f.arbitration_id, f.data, t_s)
         return frames
 
     # ------------------------------------------------------------------ bus events

@@ -349,7 +349,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             diag_id = node.codec.diagnostic("TCU_DiagResponse").frame_id
 
             def diag_send(f: can.Message) -> None:
-                node.supervisor.note_sent(diag_id, f.data)
+                node.supervisor.note_sent(diag_id, f.data, loop.time() - t0)
                 bus.send(f)
                 stats.frames_sent += 1
                 if writer is not None:

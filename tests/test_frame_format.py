@@ -42,7 +42,7 @@ def test_other_format_copies_leave_the_message_valid(codec, make_frame, kind) ->
 def test_fd_copy_of_an_own_id_is_not_an_intrusion_or_echo(codec, make_frame) -> None:
     sup = RxSupervisor(codec, RX, own_tx_ids=codec.ids_sent_by("TCU"))
     own = make_frame("TCU_ClutchCmd")
-    sup.note_sent(own.arbitration_id, own.data)
+    sup.note_sent(own.arbitration_id, own.data, 0.0)
     assert sup.on_message(_copy(own, is_fd=True), 0.0) is FrameVerdict.WRONG_FORMAT
     assert sup.counters().intrusions == 0 and sup.counters().echoes == 0
 

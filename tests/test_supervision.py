@@ -130,7 +130,7 @@ def test_length_unknown_and_intrusion(codec, sup, make_frame) -> None:
     assert sup.on_frame(0x7FF0, bytes(8), 0.0, is_extended=True) is FrameVerdict.UNKNOWN_ID
     own = make_frame("TCU_ClutchCmd")
     assert sup.on_message(own, 0.0) is FrameVerdict.INTRUSION
-    sup.note_sent(own.arbitration_id, own.data)
+    sup.note_sent(own.arbitration_id, own.data, 0.0)
     assert sup.on_message(own, 0.01) is FrameVerdict.ECHO
     c = sup.counters()
     assert (c.e2e_errors, c.unknown_frames, c.format_errors, c.intrusions, c.echoes) == (1, 2, 1, 1, 1)
@@ -393,14 +393,45 @@ def test_counters_and_frame_counts_are_exact(codec, sup, make_frame) -> None:
     assert sup.last_intrusion_time_s is None and sup.last_intrusion_id is None
 
 
-def test_echo_memory_holds_exactly_the_last_four_sent_frames(codec, make_frame) -> None:
+def test_echo_is_recognised_for_the_window_after_its_send_and_no_longer(codec, make_frame) -> None:
     sup = RxSupervisor(codec, RX, own_tx_ids=codec.ids_sent_by("TCU"))
-    sent = [make_frame("TCU_ClutchCmd", Clutch1PositionTarget=float(k)) for k in range(5)]
-    for f in sent:
-        sup.note_sent(f.arbitration_id, f.data)
-    assert sup.on_message(sent[0], 0.0) is FrameVerdict.INTRUSION  # the 5th-last one is forgotten
-    assert [sup.on_message(f, 0.0) for f in sent[1:]] == [FrameVerdict.ECHO] * 4
+    window = sup.echo_window_s
+    sent = [make_frame("TCU_ClutchCmd", Clutch1PositionTarget=float(k)) for k in range(12)]
+    for k, f in enumerate(sent):  # one frame a cycle: 12 cycles, more than the window holds
+        sup.note_sent(f.arbitration_id, f.data, k * CYCLE)
+    t_last = (len(sent) - 1) * CYCLE
+    # read when the last one was sent: every frame sent within the window is its own echo ...
+    fresh = [f for k, f in enumerate(sent) if t_last - k * CYCLE <= window]
+    assert len(fresh) == round(window / CYCLE) + 1
+    assert [sup.on_message(f, t_last) for f in fresh] == [FrameVerdict.ECHO] * len(fresh)
+    # ... one sent longer ago is a replay: an intrusion, although these very bytes were sent
+    assert sup.on_message(sent[0], t_last) is FrameVerdict.INTRUSION
     assert sup.last_intrusion_id == sent[0].arbitration_id
+    # a sent frame's echo read later than the window after its send is no longer one either
+    assert sup.on_message(sent[-1], t_last + window + CYCLE) is FrameVerdict.INTRUSION
+    assert (sup.counters().echoes, sup.counters().intrusions) == (len(fresh), 2)
+
+
+def test_echo_memory_is_bounded_and_forgets_frames_older_than_the_window(codec, make_frame) -> None:
+    sup = RxSupervisor(codec, RX, own_tx_ids=codec.ids_sent_by("TCU"))
+    frame_id = codec.spec("TCU_ClutchCmd").frame_id
+    for k in range(1000):
+        f = make_frame("TCU_ClutchCmd", Clutch1PositionTarget=float(k % 10))
+        sup.note_sent(f.arbitration_id, f.data, k * CYCLE)
+    assert len(sup._echoes[frame_id]) == round(sup.echo_window_s / CYCLE) + 1
+    for k in range(5):  # a burst at one instant (no cycle time known): the count bound holds
+        sup.note_sent(frame_id, bytes([k]) * 8, 20.0)
+    assert len(sup._echoes[frame_id]) == 5
+
+
+def test_forged_frame_with_an_own_id_is_an_intrusion_among_echoes(codec, make_frame) -> None:
+    sup = RxSupervisor(codec, RX, own_tx_ids=codec.ids_sent_by("TCU"))
+    for k in range(6):
+        f = make_frame("TCU_ClutchCmd", Clutch1PositionTarget=1.0)
+        sup.note_sent(f.arbitration_id, f.data, k * CYCLE)
+    forged = make_frame("TCU_ClutchCmd", Clutch1PositionTarget=7.0)  # valid E2E, never sent
+    assert sup.on_message(forged, 6 * CYCLE) is FrameVerdict.INTRUSION
+    assert sup.on_frame(0x110, bytes(8), 6 * CYCLE, dlc=8) is FrameVerdict.INTRUSION
 
 
 def test_all_valid_needs_every_message_valid(sup, make_frame) -> None:
@@ -455,3 +486,22 @@ def test_undecodable_wrong_sequence_frame_is_not_good(codec, sup, make_frame, mo
     assert sup.on_message(make_frame(name), 0.04) is FrameVerdict.RANGE_ERROR
     monkeypatch.undo()
     assert sup.status(name).good_time_s == pytest.approx(0.02)
+
+
+def test_tcu_reading_its_first_echoes_five_cycles_late_stays_out_of_safe_state(codec, make_frame) -> None:
+    """The start-up race over ``udp_multicast``: the receive path runs behind, so the TCU sends
+    6 rounds of its frames before it reads the loop-back of its first round. Those are echoes;
+    a frame with an own ID and bytes the TCU never sent is still an intrusion → SAFE_STATE."""
+    from tcu_service.node import TcuNode
+
+    node = TcuNode(codec)
+    rounds = [node.step(k * CYCLE) for k in range(6)]
+    assert all(rounds)
+    t_read = 6 * CYCLE
+    for frames in rounds:  # every echo read once the 6th round is out: ≥ 5 cycles late for the 1st
+        assert [node.on_message(f, t_read) for f in frames] == [FrameVerdict.ECHO] * len(frames)
+    assert not node.ladder.safe_state
+    forged = make_frame("TCU_ClutchCmd", Clutch1PositionTarget=7.0)
+    assert all(forged.data != f.data for r in rounds for f in r)
+    assert node.on_message(forged, t_read) is FrameVerdict.INTRUSION
+    assert node.ladder.safe_state and "intrusion" in node.ladder.safe_reason
