@@ -54,7 +54,6 @@ from enum import Enum
 from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
 from hevcan.fastinit import fast_init
 
-
 #: how long after its send an own frame's loop-back is still recognised as its echo (see above)
 ECHO_WINDOW_S = 0.100
 
