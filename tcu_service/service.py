@@ -2,6 +2,12 @@
 
 * The bus comes from :func:`hevcan.busfactory.open_bus`; a failure to open is one clear line
   and exit code 3 (:mod:`hevcan.cliutil`), never a hang.
+* Reception starts with the communication: frames the bus queued between its opening and the
+  first cycle (start-up takes a fraction of a second: design files, bus, collector) are stale
+  backlog and discarded just before the ticker starts (:func:`drain_backlog`), as an ECU starts
+  reception when its communication starts. Otherwise the receive path would begin that far
+  behind, reading old sensor values as fresh and the loop-back of its own first frames
+  (``udp_multicast``) only rounds later.
 * Reception: one ``can.Notifier`` per bus, with ``loop=`` (``udp_multicast``/``socketcan`` use
   ``loop.add_reader``; ``virtual`` has no fileno, so python-can uses a thread). Frames reach
   ``node.on_message`` in the loop thread with a ``loop.time()``-relative receive time (for the
@@ -16,8 +22,8 @@
   clock of python-can's receive timestamps) — plus every garbage-collector pause, written as CSV
   on exit. It lets a benchmark separate the TCU's own timing (ticker lateness, send path, GC)
   from what a receiver sees.
-* Diagnostics (``node.diag``, :class:`tcu_service.diag.hook.DiagHook`): attached once the
-  Notifier runs; ISO-TP frames are handled and answered in the loop thread between ticks (never
+* Diagnostics (``node.diag``, :class:`tcu_service.diag.hook.DiagHook`): attached before the
+  Notifier runs (no frame reaches it earlier); ISO-TP frames are handled and answered in the loop thread between ticks (never
   inside one), every response frame is noted as an own frame (echo discount) and logged; on exit
   the hook is closed after the safe-state frames (its store writes are flushed, bounded).
 * SIGINT/SIGTERM (or ``--duration``): the SAFE_STATE frames are sent first, then the Notifier
@@ -60,6 +66,7 @@ class ServiceStats:
     overruns: int = 0
     send_errors: int = 0
     rx_frames: int = 0
+    rx_discarded_at_start: int = 0  # stale frames queued before the first cycle (drain_backlog)
     frames_sent: int = 0  # every frame bus.send() accepted, safe-state frames included
     lateness: LatenessStats = field(default_factory=LatenessStats)
     exit_reason: str = ""
@@ -68,6 +75,26 @@ class ServiceStats:
 #: A frame's own timestamp is used as its receive time if it lies this far before "now" at most
 #: (it excludes the Notifier's thread/loop hand-over latency from the 100 ms input rule).
 RX_TIMESTAMP_WINDOW_S = 0.020
+
+
+#: the start-up drain stops after this long even if frames keep coming (a flooded bus)
+DRAIN_BUDGET_S = PERIOD_S
+
+
+def drain_backlog(bus: can.BusABC, budget_s: float = DRAIN_BUDGET_S) -> int:
+    """Discard the frames ``bus`` has queued so far; return how many.
+
+    Non-blocking reads until the queue is empty, or for ``budget_s`` at most; call it while
+    nothing else reads the bus (before its ``can.Notifier`` exists). Errors propagate
+    (``can.CanError``, ``OSError``).
+    """
+    end = time.monotonic() + budget_s
+    n = 0
+    while bus.recv(timeout=0) is not None:
+        n += 1
+        if time.monotonic() >= end:
+            break
+    return n
 
 
 class _Receiver(can.Listener):
@@ -343,8 +370,6 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                 lp.default_exception_handler(context)
 
         loop.set_exception_handler(exception_handler)
-        receiver = _Receiver(loop, t0, deliver, lambda exc: fail(f"CAN bus failed while receiving: {exc}"))
-        notifier = can.Notifier(bus, [receiver], timeout=0.05, loop=loop)
         if getattr(node, "diag", None) is not None:  # --- diagnostics: UDS over ISO-TP, answered between ticks
             diag_id = node.codec.diagnostic("TCU_DiagResponse").frame_id
 
@@ -371,6 +396,14 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             gc.disable()
         if tlog is not None:
             gc.callbacks.append(tlog.gc_callback)
+        # reception starts with the communication: drop the start-up backlog, then the Notifier
+        # (created only now, so that its thread on a virtual bus cannot queue backlog frames)
+        try:
+            stats.rx_discarded_at_start = drain_backlog(bus)
+        except (can.CanError, OSError) as exc:
+            fail(f"CAN bus failed while receiving: {exc}")
+        receiver = _Receiver(loop, t0, deliver, lambda exc: fail(f"CAN bus failed while receiving: {exc}"))
+        notifier = can.Notifier(bus, [receiver], timeout=0.05, loop=loop)
         ticker = Ticker(loop, PERIOD_S, on_tick, mode=ticker_mode)
         ticker.start()
         print(f"tcu-service: running on {where} ({node.controller.mode.kind}, "

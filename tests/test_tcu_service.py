@@ -18,7 +18,7 @@ from tcu_helpers import CarOnBus
 
 from hevcan.codec import E2ETransmitter
 from tcu_service.node import TcuNode
-from tcu_service.service import ServiceStats, run_service
+from tcu_service.service import ServiceStats, drain_backlog, run_service
 from tcu_service.types import ShiftPhase
 
 SAFE = ShiftPhase.SAFE_STATE
@@ -189,6 +189,55 @@ async def test_second_sender_of_clutch_cmd_gives_safe_state(codec, virtual_chann
     assert t_safe - t_inj <= 0.100
     assert car.tcu.status["FaultBus"] == 1
     assert car.tcu.clutch1_target_mm == 0.0 and car.tcu.clutch2_target_mm == 0.0
+
+
+@pytest.mark.asyncio
+async def test_frames_queued_before_the_first_cycle_are_discarded(codec, virtual_channel, node_factory, capsys):
+    """Reception starts with the communication: frames the bus queued between its opening and the
+    TCU's first cycle are stale backlog, discarded unread; a frame after the start is read. The
+    frames carry an own TCU ID with bytes the TCU never sent, so each one read is an intrusion."""
+    node = node_factory("pd")
+    bus = can.Bus(interface="virtual", channel=virtual_channel)
+    rogue = can.Bus(interface="virtual", channel=virtual_channel)
+    tx = E2ETransmitter(codec)
+
+    def forged() -> can.Message:
+        return tx.frame("TCU_ClutchCmd", {"Clutch1PositionTarget": 12.0, "Clutch2PositionTarget": 12.0})
+
+    stats, stop, ready = ServiceStats(), asyncio.Event(), asyncio.Event()
+    task = None
+    try:
+        for _ in range(25):
+            rogue.send(forged())
+        task = asyncio.create_task(run_service(None, None, bus=bus, node=node, stop_event=stop, stats=stats,
+                                               ready=ready.set, install_signal_handlers=False))
+        await asyncio.wait_for(ready.wait(), 10.0)
+        await asyncio.sleep(0.05)
+        assert stats.rx_discarded_at_start == 25
+        assert node.supervisor.counters().intrusions == 0 and not node.ladder.safe_state
+        assert stats.cycles >= 1
+        rogue.send(forged())  # after the start: read, and an intrusion as ever
+        deadline = time.monotonic() + 2.0
+        while node.supervisor.counters().intrusions == 0 and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
+        assert node.supervisor.counters().intrusions == 1
+        assert "intrusion" in (node.ladder.safe_reason or "")
+    finally:
+        stop.set()
+        rc = await asyncio.wait_for(task, 5.0) if task is not None else None
+        rogue.shutdown()
+    assert rc == 0
+    capsys.readouterr()
+
+
+def test_start_up_drain_is_bounded_on_a_bus_that_never_runs_dry() -> None:
+    class Flooded:
+        def recv(self, timeout=None):
+            return can.Message(arbitration_id=0x123)
+
+    t = time.monotonic()
+    assert drain_backlog(Flooded(), 0.02) > 0  # type: ignore[arg-type]
+    assert time.monotonic() - t < 1.0
 
 
 @pytest.mark.asyncio
