@@ -397,3 +397,26 @@ def test_100k_random_payloads_never_raise_and_get_correct_nrcs(hook) -> None:
         t += 0.001
         _check_reply(req, hook.server.handle(req, t, functional), functional)
     assert hook.server.requests > 90_000
+
+
+def test_first_dtc_events_do_no_start_up_work_inside_a_tick(monkeypatch, tmp_path) -> None:
+    """The first failures of every lost-communication DTC (a TCU alone on the bus, 1 s after start)
+    build their freeze frames from what the hook prepared at start: no DBC load in the 10 ms tick
+    (it took ≈70 ms per message, 0.2–0.4 s in one cycle, and overran into a false intrusion)."""
+    import hevcan.codec
+    from tcu_service.diag.hook import DiagHook
+    from tcu_service.node import TcuNode
+
+    hook = DiagHook(tmp_path / "dtc.json", vin="")
+    node = TcuNode(controller="hinf", ff_error=0.0, diag=hook)
+
+    def no_dbc_load(*a, **k):
+        raise AssertionError("the DBC was loaded inside a tick")
+
+    monkeypatch.setattr(hevcan.codec, "load_database", no_dbc_load)
+    try:
+        for k in range(150):
+            node.step(k * 0.01)
+        assert any(r.status & 0x01 for r in hook.memory.records.values())  # some DTC did fail
+    finally:
+        hook.close()

@@ -20,7 +20,6 @@ and store work the same; the UDS server is reachable through ``server.handle`` d
 from __future__ import annotations
 
 import asyncio
-import functools
 import hashlib
 import math
 import sys
@@ -318,6 +317,7 @@ class DiagHook:
         self.log = log if log is not None else sys.stderr
         self.store_path = Path(store_path) if store_path is not None else store_mod.default_store_path()
         self.isotp_config = isotp or IsoTpConfig.from_dbc()
+        self._trigger_ids = _trigger_frame_ids()
         self.memory = FaultMemory()
         self.security_attempts = 0
         self.vin_configured = vin
@@ -533,7 +533,7 @@ class DiagHook:
             t_f, frame_id, data = self.last_intrusion
             age_ms = (t_s - t_f) * 1000
         elif d.trigger and d.trigger != "*":
-            frame_id = _frame_id(d.trigger)
+            frame_id = self._trigger_ids[d.trigger]
             seen = self.last_frames.get(frame_id)
             if seen is not None:
                 age_ms = (t_s - seen[0]) * 1000
@@ -617,8 +617,9 @@ class DiagHook:
         self.writer.close()
 
 
-@functools.cache
-def _frame_id(name: str) -> int:
+def _trigger_frame_ids() -> dict[str, int]:
+    """Frame ID of every DTC's triggering message, from one DBC load (at start-up, never in a tick)."""
     from hevcan.codec import CanCodec
 
-    return CanCodec().spec(name).frame_id
+    codec = CanCodec()
+    return {d.trigger: codec.spec(d.trigger).frame_id for d in ids.DTCS if d.trigger and d.trigger != "*"}
