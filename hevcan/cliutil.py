@@ -53,6 +53,32 @@ exit codes (the same in every program of this project):
   141  output pipe closed early (e.g. | head)"""
 
 
+def ff_error_arg(text: str) -> float:
+    """argparse type of ``--ff-error``: the feed-forward error F in [0, 1) (FF scaled by 1 − F)."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1) (0.3 = 30 % feed-forward error), got {value:g}")
+    return value
+
+
+def positive_float_arg(text: str) -> float:
+    """argparse type of a strictly positive number (durations, time-outs)."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
+    return value
+
+
 @contextlib.contextmanager
 def interrupts_deferred():
     """Hold SIGINT (Ctrl-C) for the duration of the block; one that arrives meanwhile is delivered

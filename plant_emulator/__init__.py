@@ -8,7 +8,7 @@ does before it parses its arguments — stays as light as the standard library, 
 
 from __future__ import annotations
 
-import importlib
+from hevcan.lazy import lazy_exports
 
 _EXPORTS: dict[str, str] = {
     "Emulator": "plant_emulator.emulator",
@@ -43,14 +43,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> object:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

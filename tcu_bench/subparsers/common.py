@@ -13,19 +13,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from hevcan.cliutil import EXIT_CODES_EPILOG, UsageError, process_elapsed_s
+from hevcan.cliutil import EXIT_CODES_EPILOG, UsageError, ff_error_arg, process_elapsed_s
 
 EPILOG = EXIT_CODES_EPILOG
 
 
-def ff_error(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
-    if not 0.0 <= v < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {v:g}")
-    return v
+ff_error = ff_error_arg
 
 
 def add_common(p: argparse.ArgumentParser) -> None:

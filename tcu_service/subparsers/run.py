@@ -10,28 +10,13 @@ from hevcan.cliutil import (
     UsageError,
     check_can_log_file,
     check_output_file,
+    ff_error_arg,
+    positive_float_arg,
 )
 from tcu_service.config import CONTROLLERS, GC_MODES, TICKER_MODES, ServiceConfig
 
-
-def _ff_error(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1) (0.3 = 30 % feed-forward error), got {value}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
+_ff_error = ff_error_arg
+_positive = positive_float_arg
 
 
 def _vin(text: str) -> str:
