@@ -152,7 +152,6 @@ class Emulator:
         self.scenario_start_s = 0.0  # bus time at which the scenario time is 0
         self.safe_state_seen_s: float | None = None  # first TCU_Status with SHIFT_PHASE SAFE_STATE
         self._status_id = self.codec.spec(plantcan.TCU_STATUS).frame_id
-        self._safe_phase = next((k for k, v in self._phase_names.items() if v == "SAFE_STATE"), None)
 
     # ------------------------------------------------------------------ start-up hold
     def tcu_commands_valid(self) -> bool:
@@ -178,7 +177,7 @@ class Emulator:
         elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
               and self.safe_state_seen_s is None and not self.holding):
             values = self.rx.status(plantcan.TCU_STATUS).values
-            if values is not None and int(values["ShiftPhase"]) == self._safe_phase:
+            if values is not None and plantcan.parse_tcu_status(values, self._phase_names).shift_phase == "SAFE_STATE":
                 self.safe_state_seen_s = t_s - self.scenario_start_s
         c = self._counters
         if verdict is FrameVerdict.ECHO:
