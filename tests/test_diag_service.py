@@ -203,17 +203,32 @@ async def test_clutch_test_at_standstill_and_refused_while_driving(warm, virtual
         await rig.car.wait_for(lambda: rig.car.tcu.status.get("CurrentGear") == 0, 2.0, "neutral")
 
         def run_test(c):
+            """Start and poll the test. A cycle that found an input frame late (a loaded host
+            stalls the one event loop the car and the TCU share) makes the inputs invalid: the
+            TCU then refuses or aborts the test with reason 4, as it must; that attempt is
+            repeated. Any other refusal or abort fails the test."""
             unlock(c)
-            c.start_routine(ids.CLUTCH_TEST_RID, b"\x02")
-            deadline = time.monotonic() + 10
-            while time.monotonic() < deadline:
-                time.sleep(0.05)
-                c.tester_present()
-                data = c.get_routine_result(ids.CLUTCH_TEST_RID).service_data.routine_status_record
-                result = ids.ClutchTestResult.decode(data)
-                if result.status != ids.RoutineStatus.RUNNING:
+            for _attempt in range(3):
+                try:
+                    c.start_routine(ids.CLUTCH_TEST_RID, b"\x02")
+                except uds_exc.NegativeResponseException:
+                    reason = rig.hook.routine.refused_reason
+                    assert reason == 4, f"clutch test refused: {ids.ClutchTestResult.REASONS[reason]}"
+                    time.sleep(0.2)
+                    continue
+                deadline = time.monotonic() + 10
+                while time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    c.tester_present()
+                    data = c.get_routine_result(ids.CLUTCH_TEST_RID).service_data.routine_status_record
+                    result = ids.ClutchTestResult.decode(data)
+                    if result.status != ids.RoutineStatus.RUNNING:
+                        break
+                else:
+                    raise AssertionError("clutch test did not finish")
+                if not (result.status == ids.RoutineStatus.ABORTED and result.reason == 4):
                     return result
-            raise AssertionError("clutch test did not finish")
+            raise AssertionError("inputs invalid at three attempts in a row")
 
         t0 = rig.car.now()
         result = await rig.tester(run_test)

@@ -86,6 +86,7 @@ class ClutchTest:
         self.peak_mm = 0.0
         self.final_mm = 0.0
         self.duration_s = 0.0
+        self.refused_reason = 0  # why the last start request was refused (0: it was not)
         self._stop_requested = False
 
     @property
@@ -107,7 +108,7 @@ class ClutchTest:
         return 0
 
     def start(self, clutch: int, t_s: float, inputs: TcuInputs | None, out: TcuOutputs | None) -> int:
-        reason = self.conditions(inputs, out)
+        reason = self.refused_reason = self.conditions(inputs, out)
         if reason:
             return reason
         self.clutch, self.t0, self.status, self.reason = clutch, t_s, ids.RoutineStatus.RUNNING, 0
@@ -463,7 +464,9 @@ class DiagHook:
 
         if self.routine.running:
             return Response.Code.RequestSequenceError
-        if self.routine.start(clutch, t_s, self.last_inputs, self.last_outputs):
+        reason = self.routine.start(clutch, t_s, self.last_inputs, self.last_outputs)
+        if reason:
+            print(f"tcu-service: clutch test refused: {ids.ClutchTestResult.REASONS[reason]}", file=self.log, flush=True)
             return Response.Code.ConditionsNotCorrect
         return None
 
