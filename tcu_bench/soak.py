@@ -141,6 +141,8 @@ def run_two_process(a: argparse.Namespace) -> dict:
         argv += ["--load", str(a.load)]
     if a.tcu_rt_priority:
         argv += ["--tcu-rt-priority", str(a.tcu_rt_priority)]
+    if a.emulator_rt_priority:
+        argv += ["--emulator-rt-priority", str(a.emulator_rt_priority)]
     if a.tcu_timing:
         argv += ["--tcu-timing"]
     wall0 = time.monotonic()
@@ -250,6 +252,7 @@ def analyse(s: dict, a: argparse.Namespace, rss: dict, wall_s: float, rc: int | 
         "duration_s": a.duration, "emulator_end_s": t_end, "wall_s": round(wall_s, 1), "twoproc_ok": s.get("ok"),
         "twoproc_returncode": rc, "errors": s.get("errors"), "netns_private": s.get("netns_private"),
         "loss": a.loss, "reorder": a.reorder, "load_processes": a.load, "tcu_rt_priority": a.tcu_rt_priority,
+        "emulator_rt_priority": a.emulator_rt_priority,
         "false_safe_states": len(safe), "safe_state_entries": safe[:5],
         "first_safe_state_s": safe[0]["t_s"] if safe else None,
         "fault_rx_timeout_episodes": rx_timeout_eps,
@@ -371,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--load", type=int, default=0, help="CPU-bound processes in the namespace (tcu_bench.twoproc --load)")
     p.add_argument("--tcu-rt-priority", type=int, default=None, metavar="N",
                    help="run tcu-service under SCHED_FIFO priority N (needs CAP_SYS_NICE)")
+    p.add_argument("--emulator-rt-priority", type=int, default=None, metavar="N",
+                   help="run plant-emulator under SCHED_FIFO priority N, below the TCU's (needs CAP_SYS_NICE)")
     p.add_argument("--tcu-timing", action="store_true", help="tcu-service per-cycle timing file + figures")
     p.add_argument("--lockstep", action="store_true", help="simulated time in this process instead")
     p.add_argument("--model", action="store_true",

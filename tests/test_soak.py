@@ -22,6 +22,7 @@ import pytest
 
 from tcu_bench import soak
 from tcu_bench.netns import netns_unavailable_reason
+from tcu_bench.rtprio import EMULATOR_RT_PRIORITY, TCU_RT_PRIORITY, rt_priority_unavailable_reason
 
 DURATION_S = 60.0
 
@@ -31,7 +32,9 @@ def test_soak_60s_two_processes_udp_multicast(tmp_path) -> None:
     reason = netns_unavailable_reason()
     if reason:
         pytest.skip(reason)
-    res = soak.run_two_process(soak.soak_args(DURATION_S, out=str(tmp_path)))
+    rt = {} if rt_priority_unavailable_reason() else {"tcu_rt_priority": TCU_RT_PRIORITY,
+                                                      "emulator_rt_priority": EMULATOR_RT_PRIORITY}
+    res = soak.run_two_process(soak.soak_args(DURATION_S, out=str(tmp_path), **rt))
     if "skipped" in res:
         pytest.skip(res["skipped"])
     (tmp_path / "soak.json").write_text(json.dumps(res, indent=2))

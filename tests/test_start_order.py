@@ -23,6 +23,7 @@ import pytest
 from hevcan.codec import CanCodec
 from hevcan.messages import GEAR_TARGET_HOLD, TCU_GEAR_CMD
 from tcu_bench.netns import netns_command, netns_unavailable_reason
+from tcu_bench.rtprio import emulator_rt_args, tcu_rt_args
 
 pytestmark = [pytest.mark.realtime, pytest.mark.netns]
 
@@ -31,9 +32,11 @@ DRIVER = textwrap.dedent('''
     py = sys.executable
     bus = ["--interface", "udp_multicast", "--channel", "ff11::4843:5531"]
     case = sys.argv[1]
+    rt = json.loads(sys.argv[2])  # --rt-priority options per program, where SCHED_FIFO is permitted
     procs = {}
 
     def start(name, argv):
+        argv = [*argv, *rt[argv[0]]]
         procs[name] = subprocess.Popen([py, "-m", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def finish(name, timeout, stop=False):
@@ -79,7 +82,8 @@ def _run(case: str, tmp_path: Path) -> dict:
     if reason:
         pytest.skip(reason)
     (tmp_path / "driver.py").write_text(DRIVER)
-    proc = subprocess.run(netns_command([sys.executable, "driver.py", case]), cwd=tmp_path,
+    rt = {"tcu_service": tcu_rt_args(), "plant_emulator": emulator_rt_args()}
+    proc = subprocess.run(netns_command([sys.executable, "driver.py", case, json.dumps(rt)]), cwd=tmp_path,
                           capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr
     return json.loads((tmp_path / "result.json").read_text())

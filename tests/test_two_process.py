@@ -32,6 +32,7 @@ from typing import Any
 import pytest
 
 from tcu_bench.netns import netns_command, netns_unavailable_reason
+from tcu_bench.rtprio import twoproc_rt_args
 
 REPO = Path(__file__).resolve().parents[1]
 RUN_TIMEOUT_S = 150.0
@@ -84,6 +85,8 @@ def run_twoproc(out: Path, *args: str, interface: str = "udp_multicast", timeout
     """Run ``python -m tcu_bench.twoproc`` (in a fresh namespace for udp_multicast); bounded,
     stopped by PID (SIGTERM to its group, then SIGKILL)."""
     argv = [sys.executable, "-m", "tcu_bench.twoproc", "--out", str(out), *args]
+    if not any(a.endswith("-rt-priority") for a in args):
+        argv += twoproc_rt_args()  # both under SCHED_FIFO where permitted, as on an ECU and a HIL rig
     if interface == "udp_multicast":
         cmd = netns_command(argv)
     else:
