@@ -18,6 +18,7 @@ of the signal matrix (``specs``, ``names_sent_by``, ``spec``) and listed in ``di
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,9 +106,20 @@ class _IntelLayout:
             )
             for s in message.signals
         )
+        # constants are literals in the generated code (finite numbers, strings: read as code
+        # constants, not looked up per call); anything else is a global of the generated module
         ns: dict[str, object] = {}
+        keys: list[str] = []
+
+        def lit(name: str, value: object) -> str:
+            if type(value) is str or (type(value) in (int, float) and math.isfinite(value)):  # type: ignore[arg-type]
+                return repr(value)
+            ns[name] = value
+            return name
+
         enc_all: list[str] = []
-        enc_user: list[str] = []
+        checks: list[str] = []  # encode_checked: read and range-check every value first ...
+        terms: list[str] = []  # ... then pack them all in one expression
         dec: list[str] = []
         dec_checked: list[str] = []
         # range-checked signals: the spec's (every signal but the E2E header), with its bounds
@@ -115,46 +127,52 @@ class _IntelLayout:
         for i, s in enumerate(message.signals):
             conv = s.conversion
             inner = getattr(conv, "_conversion", conv)  # named-choice signals wrap a plain conversion
-            ns[f"n{i}"] = s.name
+            n = lit(f"n{i}", s.name)
+            keys.append(n)
             if s.name in user:
-                ns[f"lo{i}"], ns[f"hi{i}"] = user[s.name].minimum, user[s.name].maximum
-            ns[f"sc{i}"], ns[f"of{i}"] = getattr(inner, "scale", 1), getattr(inner, "offset", 0)
+                lo, hi = lit(f"lo{i}", user[s.name].minimum), lit(f"hi{i}", user[s.name].maximum)
+            sc, of = lit(f"sc{i}", getattr(inner, "scale", 1)), lit(f"of{i}", getattr(inner, "offset", 0))
             ns[f"r{i}"], ns[f"p{i}"] = conv.numeric_scaled_to_raw, conv.raw_to_scaled
             mask, start = (1 << s.length) - 1, s.start
             kind = type(inner).__name__ if not inner.is_float else "float"
             if kind == "LinearConversion":
-                to_raw = f"round((v - of{i}) / sc{i})"
-                to_phys = f"raw * sc{i} + of{i}"
+                to_raw = f"round(({{v}} - {of}) / {sc})"
+                to_phys = f"raw * {sc} + {of}"
             elif kind == "IdentityConversion":
-                to_raw, to_phys = "round(v)", "raw"
+                to_raw, to_phys = "round({v})", "raw"
             else:
-                to_raw, to_phys = f"int(r{i}(v))", f"p{i}(raw, False)"
-            pack = f"    word |= ({to_raw} & {mask}) << {start}"
-            enc_all += [f"    v = values[n{i}]", pack]
+                to_raw, to_phys = f"int(r{i}({{v}}))", f"p{i}(raw, False)"
+            enc_all += [f"    v = values[{n}]", f"    word |= ({to_raw.format(v='v')} & {mask}) << {start}"]
             if s.name in user:
-                enc_user += [f"    v = values[n{i}]", f"    if not (lo{i} <= v <= hi{i}):", "        return None", pack]
+                checks += [f"    v{i} = values[{n}]", f"    if not ({lo} <= v{i} <= {hi}):", "        return None"]
+                terms.append(f"(({to_raw.format(v=f'v{i}')}) & {mask}) << {start}")
             elif s.name == COUNTER_SIGNAL:
-                enc_user += ["    v = counter", pack]
+                terms.append(f"(({to_raw.format(v='counter')}) & {mask}) << {start}")
             else:  # the checksum: 0 before protection
-                enc_user += ["    v = 0", pack]
-            dec.append(f"    raw = (word >> {start}) & {mask}")
-            if s.is_signed:
-                dec.append(f"    if raw & {1 << (s.length - 1)}:")
-                dec.append(f"        raw -= {mask + 1}")
-            dec.append(f"    out[n{i}] = {to_phys}")
-            dec_checked.extend(dec[-(3 if s.is_signed else 1) - 1:])
+                terms.append(f"(({to_raw.format(v='0')}) & {mask}) << {start}")
+            if to_phys == "raw" and not s.is_signed:
+                one = [f"    v{i} = (word >> {start}) & {mask}"]
+            else:
+                one = [f"    raw = (word >> {start}) & {mask}"]
+                if s.is_signed:
+                    one += [f"    if raw & {1 << (s.length - 1)}:", f"        raw -= {mask + 1}"]
+                one.append(f"    v{i} = {to_phys}")
+            dec += one
+            dec_checked += one
             if s.name in user:
-                dec_checked += [f"    if not (lo{i} <= out[n{i}] <= hi{i}):", "        return None"]
-        # the constants become keyword-only defaults: local (LOAD_FAST) reads in the generated code
-        bound = ", ".join([f"{k}={k}" for k in ns] + ["round=round", "bytearray=bytearray", "from_bytes=int.from_bytes"])
-        src = [f"def encode(values, *, {bound}):", "    word = 0", *enc_all,
+                dec_checked += [f"    if not ({lo} <= v{i} <= {hi}):", "        return None"]
+        # the decoded dict in signal order, built in one go
+        out = "{" + ", ".join(f"{k}: v{i}" for i, k in enumerate(keys)) + "}"
+        ns.update(round=round, bytearray=bytearray, from_bytes=int.from_bytes)
+        src = ["def encode(values):", "    word = 0", *enc_all,
                f"    return bytearray(word.to_bytes({self.length}, 'little'))",
-               f"def encode_checked(values, counter, *, {bound}):", "    word = 0", *enc_user,
+               "def encode_checked(values, counter):", *checks,
+               f"    word = {' | '.join(terms) or '0'}",
                f"    return bytearray(word.to_bytes({self.length}, 'little'))",
-               f"def decode(data, *, {bound}):", "    word = from_bytes(data, 'little')", "    out = {}", *dec,
-               "    return out",
-               f"def decode_checked(data, *, {bound}):", "    word = from_bytes(data, 'little')", "    out = {}",
-               *dec_checked, "    return out"]
+               "def decode(data):", "    word = from_bytes(data, 'little')", *dec,
+               f"    return {out}",
+               "def decode_checked(data):", "    word = from_bytes(data, 'little')",
+               *dec_checked, f"    return {out}"]
         exec(compile("\n".join(src), f"<hevcan layout {message.name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
         #: ``encode(values)`` with every signal (E2E fields included), no range check.
         self.encode: Callable[[Mapping[str, float]], bytearray] = ns["encode"]  # type: ignore[assignment]
@@ -375,6 +393,15 @@ class CanCodec:
             e2e_p02_protect(data, spec.data_id_list, length=spec.length, increment_counter=False)
         return bytes(data)
 
+    def fast_encoder(self, name: str) -> tuple:
+        """``(pack, signal_names, data_id_list, length, frame_id)`` of message ``name`` for
+        :class:`E2ETransmitter`: ``pack(values, counter)`` is the generated range-checked packer
+        (``None`` without a generated layout), returning the unprotected bytes or ``None``."""
+        _, spec = self._by_name[name]
+        layout = self._layouts.get(name)
+        return (layout.encode_checked if layout is not None else None, spec.signal_names, spec.data_id_list,
+                spec.length, spec.frame_id)
+
     # ------------------------------------------------------------------ decode
     def decode(self, frame_id: int, data: bytes) -> dict[str, float]:
         """Decode a frame to physical values (no range or E2E check; see supervision)."""
@@ -430,22 +457,46 @@ class E2ETransmitter:
     """TX side: builds ``can.Message`` frames with a per-message alive counter (0..15).
 
     The counter advances once per frame of each message, so a receiver sees delta 1 per cycle.
+
+    Per message the generated packer, the DataIDList and the frame ID are looked up once
+    (:meth:`CanCodec.fast_encoder`); a frame whose values are complete and in range is packed and
+    protected here, anything else goes through :meth:`CanCodec.encode` (which raises the
+    :class:`EncodeRangeError` or encodes without a generated layout). The bytes are the same.
     """
 
     def __init__(self, codec: CanCodec) -> None:
         self.codec = codec
         self._counters: dict[str, int] = {}
+        self._fast: dict[str, tuple] = {}
+        #: per message: (values, payload packed with counter 0 and checksum 0) of its last frame
+        self._last: dict[str, tuple[dict[str, float], bytes]] = {}
 
     def frame(self, name: str, values: Mapping[str, float], timestamp_s: float = 0.0) -> can.Message:
-        spec = self.codec.spec(name)
-        counter = self._counters.get(name, 0)
-        data = self.codec.encode(name, values, counter)
-        self._counters[name] = (counter + 1) % COUNTER_MODULO
+        fast = self._fast.get(name)
+        if fast is None:
+            fast = self._fast[name] = self.codec.fast_encoder(name)
+        pack, expected, data_id_list, length, frame_id = fast
+        counters = self._counters
+        counter = counters.get(name, 0)
+        last = self._last.get(name)
+        if last is not None and last[0] == values:  # equal values pack to equal bits: reuse them
+            data: bytearray | bytes | None = bytearray(last[1])
+        else:
+            data = pack(values, 0) if pack is not None and values.keys() == expected else None
+            if data is not None:
+                self._last[name] = (dict(values), bytes(data))
+        if data is None:  # a bad value (raises) or no generated layout
+            data = self.codec.encode(name, values, counter)
+        elif data_id_list is not None:
+            # the alive counter (bits 8..11, no other signal there) goes in after packing
+            data[1] |= counter  # type: ignore[index]
+            e2e_p02_protect(data, data_id_list, length=length, increment_counter=False)
+        counters[name] = (counter + 1) % COUNTER_MODULO
         return can.Message(
-            arbitration_id=spec.frame_id,
+            arbitration_id=frame_id,
             data=data,
             is_extended_id=False,
-            dlc=spec.length,
+            dlc=length,
             timestamp=timestamp_s,
         )
 

@@ -138,6 +138,11 @@ class E2EStateMachine:
         self._window: deque[E2EProfileStatus] = deque()
         self._ok = 0  # OK / ERROR statuses in the window (kept with it, not recounted per frame)
         self._err = 0
+        # the (frozen) configuration as plain attributes: read on every frame
+        self._size = config.window_size
+        self._init = (config.max_err_init, config.min_ok_init)
+        self._valid = (config.max_err_valid, config.min_ok_valid)
+        self._invalid = (config.max_err_invalid, config.min_ok_invalid)
 
     def reset(self) -> None:
         self.state = SmState.NODATA
@@ -145,36 +150,43 @@ class E2EStateMachine:
         self._ok = self._err = 0
 
     def check(self, status: E2EProfileStatus) -> SmState:
-        c = self.config
-        if self.state is SmState.NODATA:
-            if status is E2EProfileStatus.ERROR or status is E2EProfileStatus.NONEWDATA:
-                return self.state
-            self.state = SmState.INIT
+        state = self.state
+        if state is _NODATA:
+            if status is _ST_ERROR or status is _ST_NONEWDATA:
+                return state
+            self.state = state = _INIT
         window = self._window
-        if len(window) == c.window_size:
+        if len(window) == self._size:
             old = window.popleft()
-            if old is E2EProfileStatus.OK:
+            if old is _ST_OK:
                 self._ok -= 1
-            elif old is E2EProfileStatus.ERROR:
+            elif old is _ST_ERROR:
                 self._err -= 1
         window.append(status)
-        if status is E2EProfileStatus.OK:
+        if status is _ST_OK:
             self._ok += 1
-        elif status is E2EProfileStatus.ERROR:
+        elif status is _ST_ERROR:
             self._err += 1
         ok, err = self._ok, self._err
-        if self.state is SmState.INIT:
-            if err <= c.max_err_init and ok >= c.min_ok_init:
-                self.state = SmState.VALID
-            elif err > c.max_err_init:
-                self.state = SmState.INVALID
-        elif self.state is SmState.VALID:
-            if not (err <= c.max_err_valid and ok >= c.min_ok_valid):
-                self.state = SmState.INVALID
-        elif self.state is SmState.INVALID:
-            if err <= c.max_err_invalid and ok >= c.min_ok_invalid:
-                self.state = SmState.VALID
-        return self.state
+        if state is _VALID:
+            max_err, min_ok = self._valid
+            if not (err <= max_err and ok >= min_ok):
+                self.state = state = _INVALID
+        elif state is _INIT:
+            max_err, min_ok = self._init
+            if err <= max_err and ok >= min_ok:
+                self.state = state = _VALID
+            elif err > max_err:
+                self.state = state = _INVALID
+        elif state is _INVALID:
+            max_err, min_ok = self._invalid
+            if err <= max_err and ok >= min_ok:
+                self.state = state = _VALID
+        return state
+
+
+_NODATA, _INIT, _VALID, _INVALID = SmState.NODATA, SmState.INIT, SmState.VALID, SmState.INVALID
+_ST_OK, _ST_ERROR, _ST_NONEWDATA = E2EProfileStatus.OK, E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA
 
 
 @dataclass
@@ -285,6 +297,10 @@ class RxSupervisor:
             self._rx[spec.frame_id] = MessageRxState(spec=spec, sm=E2EStateMachine(self.config))
         self._by_name = {s.spec.name: s for s in self._rx.values()}
         self.own_tx_ids = frozenset(own_tx_ids)
+        #: RX messages whose frames take the one-pass path of :meth:`on_message`: classical
+        #: 11-bit data frames in the DBC, not also one of our own TX IDs
+        self._rx_plain = {i: s for i, s in self._rx.items()
+                          if not s.spec.is_extended and not s.spec.is_fd and i not in self.own_tx_ids}
         by_id = {sp.frame_id: sp for sp in codec.specs}
         self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
@@ -390,17 +406,75 @@ class RxSupervisor:
         return verdict
 
     def on_message(self, msg: object, t_s: float) -> FrameVerdict:
-        """Convenience wrapper for a ``can.Message``."""
-        return self.on_frame(
-            msg.arbitration_id,  # type: ignore[attr-defined]
-            msg.data,  # type: ignore[attr-defined]
-            t_s,
-            dlc=msg.dlc,  # type: ignore[attr-defined]
-            is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
-            is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
-            is_error=msg.is_error_frame,  # type: ignore[attr-defined]
-            is_fd=bool(getattr(msg, "is_fd", False)),
-        )
+        """:meth:`on_frame` for a ``can.Message``.
+
+        The common case — a classical 11-bit data frame of one of our RX messages — is checked
+        here in one pass (the same checks in the same order as :meth:`on_frame` and
+        :meth:`_check`, same verdicts and state); anything else goes through :meth:`on_frame`."""
+        frame_id = msg.arbitration_id  # type: ignore[attr-defined]
+        rx = self._rx_plain.get(frame_id)
+        if (rx is None or msg.is_error_frame or msg.is_remote_frame  # type: ignore[attr-defined]
+                or msg.is_extended_id or getattr(msg, "is_fd", False)):  # type: ignore[attr-defined]
+            return self.on_frame(
+                frame_id,
+                msg.data,  # type: ignore[attr-defined]
+                t_s,
+                dlc=msg.dlc,  # type: ignore[attr-defined]
+                is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
+                is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
+                is_error=msg.is_error_frame,  # type: ignore[attr-defined]
+                is_fd=bool(getattr(msg, "is_fd", False)),
+            )
+        data = bytes(msg.data)  # type: ignore[attr-defined]
+        dlc = msg.dlc  # type: ignore[attr-defined]
+        spec = rx.spec
+        length = spec.length
+        good = False
+        values = None
+        if len(data) != length or (dlc is not None and dlc != length):
+            verdict = FrameVerdict.LENGTH_ERROR
+        elif not self.codec.check_crc(spec, data):
+            verdict = FrameVerdict.CRC_ERROR
+        else:
+            verdict = FrameVerdict.OK
+            if spec.data_id_list is not None:
+                counter = data[1] & 0x0F
+                previous = rx.last_counter
+                rx.last_counter = counter
+                if previous is not None:
+                    delta = (counter - previous) % COUNTER_MODULO
+                    if delta == 0:
+                        verdict = FrameVerdict.REPEATED
+                    elif delta > self.config.max_delta_counter:
+                        verdict = FrameVerdict.WRONG_SEQUENCE
+            if verdict is not FrameVerdict.REPEATED:
+                try:
+                    values = self.codec.decode_checked(frame_id, data)
+                except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
+                    values = None
+                if values is None:
+                    if verdict is not FrameVerdict.WRONG_SEQUENCE:
+                        verdict = FrameVerdict.RANGE_ERROR
+                else:
+                    good = True
+        counts = rx.counts
+        counts[verdict] = counts.get(verdict, 0) + 1
+        if good:
+            rx.good_time_s = t_s
+        if verdict is FrameVerdict.OK:
+            rx.values = values
+            rx.rx_time_s = t_s
+        else:
+            rx.last_error = verdict
+            if verdict is FrameVerdict.CRC_ERROR or verdict is FrameVerdict.LENGTH_ERROR \
+                    or verdict is FrameVerdict.RANGE_ERROR:
+                self._e2e_errors += 1
+            else:
+                self._sequence_errors += 1
+        rx.frames_since_tick += 1
+        rx.last_frame_time_s = t_s
+        self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
+        return verdict
 
     def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
         """(is_extended, is_fd) of ``frame_id`` in the DBC (an own TX ID or an RX message)."""
@@ -491,6 +565,16 @@ class RxSupervisor:
             last_error=rx.last_error,
             good_time_s=rx.good_time_s,
         )
+
+    def rx_state(self, name: str) -> MessageRxState:
+        """The live supervision state of RX message ``name`` (read it, do not change it): what
+        :meth:`status` snapshots, without building the snapshot (for a per-cycle reader)."""
+        return self._by_name[name]
+
+    @property
+    def e2e_error_count(self) -> int:
+        """``counters().e2e_errors`` without building the counters."""
+        return self._e2e_errors
 
     def statuses(self) -> dict[str, MessageStatus]:
         return {name: self.status(name) for name in self._by_name}

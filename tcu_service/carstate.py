@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from hevcan.supervision import MessageStatus, RxSupervisor
+from hevcan.supervision import MessageStatus, RxSupervisor, SmState
 from tcu_service.calibration import NOMINAL, Calibration
 from tcu_service.types import INVALID, VALID, InputValidity, TcuInputs
 
@@ -70,14 +70,20 @@ def read_inputs(
     ``last_error_s``: per RX message name, arrival time of its last frame that failed a check.
     """
     last_error_s = last_error_s or {}
-    st = {name: supervisor.status(name) for name in RX_MESSAGES}
-    v = {name: validity(s, t_s, last_error_s.get(name)) for name, s in st.items()}
-    hcu = st[HCU_REQUEST].values or _EMPTY
-    ems = st[EMS_ENGINE].values or _EMPTY
-    mcu = st[MCU_MOTOR].values or _EMPTY
-    esc = st[ESC_WHEEL_SPEEDS].values or _EMPTY
-    cas = st[CAS_CLUTCH].values or _EMPTY
-    tss = st[TSS_SHAFTS].values or _EMPTY
+    # the supervisor's live state; a snapshot (MessageStatus) only for a message that is not valid
+    vals: list[Mapping[str, float]] = []
+    v: list[InputValidity] = []
+    for name in RX_MESSAGES:
+        rx = supervisor.rx_state(name)
+        values = rx.values
+        if values is not None and rx.sm.state is SmState.VALID:
+            vals.append(values)
+            v.append(VALID)
+        else:
+            status = supervisor.status(name)
+            vals.append(status.values or _EMPTY)
+            v.append(validity(status, t_s, last_error_s.get(name)))
+    hcu, ems, mcu, esc, cas, tss = vals
     fl, fr = float(esc.get("WheelSpeedFL", 0.0)), float(esc.get("WheelSpeedFR", 0.0))
     rl, rr = float(esc.get("WheelSpeedRL", 0.0)), float(esc.get("WheelSpeedRR", 0.0))
     vehicle_speed = 0.25 * (fl + fr + rl + rr) * KMH_TO_M_S
@@ -101,12 +107,12 @@ def read_inputs(
         shaft2_speed_rad_s=float(tss.get("InputShaft2Speed", 0.0)) * RPM_TO_RAD_S,
         shaft1_gear=int(tss.get("Shaft1Gear", 0)),
         shaft2_gear=int(tss.get("Shaft2Gear", 0)),
-        hcu_validity=v[HCU_REQUEST],
-        engine_validity=v[EMS_ENGINE],
-        motor_validity=v[MCU_MOTOR],
-        wheels_validity=v[ESC_WHEEL_SPEEDS],
-        clutch_validity=v[CAS_CLUTCH],
-        shafts_validity=v[TSS_SHAFTS],
-        e2e_error_count=supervisor.counters().e2e_errors,
+        hcu_validity=v[0],
+        engine_validity=v[1],
+        motor_validity=v[2],
+        wheels_validity=v[3],
+        clutch_validity=v[4],
+        shafts_validity=v[5],
+        e2e_error_count=supervisor.e2e_error_count,
         wheel_speeds_m_s=wheels_m_s,
     )
