@@ -48,6 +48,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
+from hevcan.fastinit import fast_init
+
 from .actuators import ClutchActuator, TorqueActuator, friction_coefficient
 from .params import GEAR_COUNT, PlantParams
 from .sensors import RAD_S_TO_RPM, SensorModel, SensorReadings
@@ -83,6 +85,7 @@ _REPORTED = (SYNC_ENGAGED, SYNC_DISENGAGING)  # states in which the TSS reports 
 _IN, _S1, _S2, _O = 0, 1, 2, 3
 
 
+@fast_init
 @dataclass(frozen=True)
 class PlantInputs:
     """What the ECUs ask of the plant in one step (physical units)."""

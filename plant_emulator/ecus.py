@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from hevcan.fastinit import fast_init
 from hevcan.supervision import MessageStatus
 
 from . import plantcan
@@ -69,6 +70,7 @@ class CommandGuard:
         return self.last_valid_s + self.timeout_s - 1e-9
 
 
+@fast_init
 @dataclass(frozen=True)
 class HcuOutput:
     target_gear: int
@@ -141,11 +143,18 @@ class Mcu:
         self.command: plantcan.MotorTorqueCommand | None = None
         self.request_nm = 0.0
         self.intervention = False
+        self._parsed: tuple[Mapping[str, float], plantcan.MotorTorqueCommand] | None = None  # (values, command)
 
     def update_command(self, status: MessageStatus, t_s: float) -> None:
         """Re-evaluate the TCU command (on a new frame, a supervision tick or a timeout)."""
         values = self.guard.update(status, t_s)
-        self.command = plantcan.parse_tcu_motor_torque_req(values) if values is not None else None
+        if values is None:
+            self.command = None
+            return
+        parsed = self._parsed
+        if parsed is None or parsed[0] is not values:  # a newly received frame's values
+            parsed = self._parsed = (values, plantcan.parse_tcu_motor_torque_req(values))
+        self.command = parsed[1]
 
     def request(self, hcu: HcuOutput) -> float:
         cmd = self.command
@@ -169,12 +178,16 @@ class Cas:
         self.guard = CommandGuard(plantcan.TCU_CLUTCH_CMD, start_s)
         self.initial_mm = initial_mm
         self.targets_mm = initial_mm
+        self._parsed: tuple[Mapping[str, float], tuple[float, float]] | None = None  # (values, targets)
 
     def update(self, status: MessageStatus, t_s: float) -> tuple[float, float]:
         values = self.guard.update(status, t_s)
         if values is not None:
-            cmd = plantcan.parse_tcu_clutch_cmd(values)
-            self.targets_mm = (cmd.clutch1_position_mm, cmd.clutch2_position_mm)
+            parsed = self._parsed
+            if parsed is None or parsed[0] is not values:  # a newly received frame's values
+                cmd = plantcan.parse_tcu_clutch_cmd(values)
+                parsed = self._parsed = (values, (cmd.clutch1_position_mm, cmd.clutch2_position_mm))
+            self.targets_mm = parsed[1]
         elif self.guard.fallback:
             self.targets_mm = (0.0, 0.0)
         else:
@@ -190,12 +203,16 @@ class Tss:
         self.guard = CommandGuard(plantcan.TCU_GEAR_CMD, start_s)
         self.targets = initial_gears
         self._was_fallback = False
+        self._parsed: tuple[Mapping[str, float], plantcan.GearCommand] | None = None  # (values, command)
 
     def update(self, status: MessageStatus, engaged: Callable[[], tuple[int, int]], t_s: float) -> tuple[int, int]:
         """``engaged()`` gives the gears engaged now (read only when the fallback starts)."""
         values = self.guard.update(status, t_s)
         if values is not None:
-            cmd = plantcan.parse_tcu_gear_cmd(values)
+            parsed = self._parsed
+            if parsed is None or parsed[0] is not values:  # a newly received frame's values
+                parsed = self._parsed = (values, plantcan.parse_tcu_gear_cmd(values))
+            cmd = parsed[1]
             if cmd.shaft1_gear == plantcan.GEAR_TARGET_HOLD or cmd.shaft2_gear == plantcan.GEAR_TARGET_HOLD:
                 now = engaged()  # HOLD: no request, keep the present engagement of that shaft
                 self.targets = (now[0] if cmd.shaft1_gear == plantcan.GEAR_TARGET_HOLD else cmd.shaft1_gear,

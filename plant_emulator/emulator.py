@@ -35,6 +35,7 @@ from typing import Any
 import can
 
 from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.fastinit import fast_init
 from hevcan.supervision import FrameVerdict, RxSupervisor
 
 from . import plantcan
@@ -47,6 +48,7 @@ SUPERVISION_CYCLE_MS = 10
 _NAN = math.nan
 
 
+@fast_init
 @dataclass(frozen=True)
 class ReceivedCommands:
     """The TCU frames as last received with a correct E2E check (SI units; NaN / None if never)."""
@@ -331,26 +333,26 @@ class Emulator:
         return cmd
 
     def _parse_commands(self) -> ReceivedCommands:
-        st = self.rx.statuses()
+        st = self.rx.rx_state  # only the published values are read: no snapshot needed
         kw: dict[str, Any] = {}
-        v = st[plantcan.TCU_MOTOR_TORQUE_REQ].values
+        v = st(plantcan.TCU_MOTOR_TORQUE_REQ).values
         if v is not None:
             m = plantcan.parse_tcu_motor_torque_req(v)
             kw.update(motor_torque_cmd_nm=m.motor_torque_nm, torque_intervention_active=m.intervention_active)
-        v = st[plantcan.TCU_CLUTCH_CMD].values
+        v = st(plantcan.TCU_CLUTCH_CMD).values
         if v is not None:
             c = plantcan.parse_tcu_clutch_cmd(v)
             kw.update(clutch1_position_cmd_mm=c.clutch1_position_mm, clutch2_position_cmd_mm=c.clutch2_position_mm)
-        v = st[plantcan.TCU_GEAR_CMD].values
+        v = st(plantcan.TCU_GEAR_CMD).values
         if v is not None:
             g = plantcan.parse_tcu_gear_cmd(v)
             kw.update(shaft1_gear_target=None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear,
                       shaft2_gear_target=None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear)
-        v = st[plantcan.TCU_STATUS].values
+        v = st(plantcan.TCU_STATUS).values
         if v is not None:
             s = plantcan.parse_tcu_status(v, self._phase_names)
             kw.update(shift_phase=s.shift_phase, current_gear=s.current_gear, target_gear=s.target_gear)
-        v = st[plantcan.TCU_CONTROL_DEBUG].values
+        v = st(plantcan.TCU_CONTROL_DEBUG).values
         if v is not None:
             d = plantcan.parse_tcu_control_debug(v)
             kw.update(

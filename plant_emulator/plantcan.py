@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from hevcan.codec import CanCodec
+from hevcan.fastinit import fast_init
 from hevcan.messages import GEAR_TARGET_HOLD as GEAR_TARGET_HOLD  # re-exported for the ECUs
 
 from .driveline import PlantTruth
@@ -130,24 +131,28 @@ def create_plant_truth(truth: PlantTruth) -> dict[str, float]:
 
 
 # ------------------------------------------------------------------------------ RX (TCU → plant)
+@fast_init
 @dataclass(frozen=True)
 class MotorTorqueCommand:
     motor_torque_nm: float
     intervention_active: bool
 
 
+@fast_init
 @dataclass(frozen=True)
 class ClutchCommand:
     clutch1_position_mm: float
     clutch2_position_mm: float
 
 
+@fast_init
 @dataclass(frozen=True)
 class GearCommand:
     shaft1_gear: int  # GEAR_TARGET_HOLD = no request, keep the present engagement
     shaft2_gear: int
 
 
+@fast_init
 @dataclass(frozen=True)
 class TcuStatusInfo:
     current_gear: int
@@ -156,6 +161,7 @@ class TcuStatusInfo:
     safe_state: bool
 
 
+@fast_init
 @dataclass(frozen=True)
 class ControlDebugInfo:
     slip_speed_estimate_rad_s: float

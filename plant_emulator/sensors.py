@@ -89,6 +89,7 @@ class SensorModel:
         self._faults: dict[str, tuple[str, float | None]] = {}
         self._stuck_value: dict[str, float] = {}
         self._last: SensorReadings | None = None
+        self._plain = _plain_measure(self._std)  # the no-fault path as straight-line code
 
     # --- fault hooks ----------------------------------------------------------------------------
     def set_fault(self, name: str, kind: str = "stuck", value: float | None = None) -> None:
@@ -123,6 +124,11 @@ class SensorModel:
 
     def measure_values(self, raw: tuple) -> SensorReadings:
         """Like :meth:`measure` with the true values as a tuple in :data:`SENSOR_NAMES` order."""
+        if not self._faults:
+            readings = object.__new__(SensorReadings)
+            readings.__dict__.update(self._plain(raw, self._rng.gauss))  # fast path for the frozen dataclass
+            self._last = readings
+            return readings
         if self._std or self._faults:
             out = list(raw)
             if self._std:
@@ -155,3 +161,29 @@ _INDEX = {name: i for i, name in enumerate(SENSOR_NAMES)}
 _RES_BY_INDEX = tuple(RESOLUTION.get(name) for name in SENSOR_NAMES)
 _BOOL_INDEX = (_INDEX["clutch1_fault"], _INDEX["clutch2_fault"])
 _INT_INDEX = (_INDEX["shaft1_gear"], _INDEX["shaft2_gear"])
+
+
+def _plain_measure(std: dict[str, float]):
+    """``f(raw, gauss)`` → the readings' field dict when no sensor fault is set: the noise draws
+    in ``std`` order, quantisation and the bool/int fields of :meth:`SensorModel.measure_values`,
+    written out once per model (the same operations in the same order, so the same values)."""
+    ns: dict[str, object] = {"round": round, "bool": bool, "int": int}
+    lines = ["def plain(raw, gauss):", f"    {', '.join(f'v{i}' for i in range(len(SENSOR_NAMES)))}, = raw"]
+    for name, sd in std.items():
+        ns[f"s{_INDEX[name]}"] = sd
+        lines.append(f"    v{_INDEX[name]} = v{_INDEX[name]} + gauss(0.0, s{_INDEX[name]})")
+    items = []
+    for i, (name, res) in enumerate(zip(SENSOR_NAMES, _RES_BY_INDEX)):
+        if res is not None:
+            ns[f"r{i}"] = res
+            expr = f"round(v{i} / r{i}) * r{i}"
+        elif i in _BOOL_INDEX:
+            expr = f"bool(v{i})"
+        elif i in _INT_INDEX:
+            expr = f"int(v{i})"
+        else:
+            expr = f"v{i}"
+        items.append(f"{name!r}: {expr}")
+    lines.append("    return {" + ", ".join(items) + "}")
+    exec(compile("\n".join(lines), "<sensor readings>", "exec"), ns)  # noqa: S102 - generated from the field list
+    return ns["plain"]

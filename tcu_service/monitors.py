@@ -121,6 +121,9 @@ class MonitorResult:
 
 
 OK_RESULT = MonitorResult(False, False)
+#: the four results without a detail, shared (frozen): (fault, raw) → MonitorResult
+_PLAIN = {(f, r): MonitorResult(f, r) for f in (False, True) for r in (False, True)}
+_PLAIN[(False, False)] = OK_RESULT
 
 
 class Debounce:
@@ -203,7 +206,8 @@ class InterArrivalMonitor:
         if a is None:
             return OK_RESULT
         a.this_cycle += 1
-        short = a.last_s is not None and (t_s - a.last_s) < self.min_interval_s
+        last = a.last_s
+        short = last is not None and (t_s - last) < self.min_interval_s
         a.last_s = t_s
         a.short.append(1 if short else 0)
         if a.this_cycle > self.flood_per_cycle:
@@ -212,7 +216,8 @@ class InterArrivalMonitor:
         if short and sum(a.short) >= self.short_to_flag:
             a.injections += 1
             return self._detect(frame_id, a, "injection", t_s, short)
-        return MonitorResult(self._active(a, t_s), short)
+        fault_s = a.last_fault_s
+        return _PLAIN[(fault_s is not None and t_s - fault_s <= self.hold_s, short)]
 
     def _detect(self, frame_id: int, a: _Arrivals, what: str, t_s: float, raw: bool) -> MonitorResult:
         a.last_fault_s = t_s
@@ -226,10 +231,15 @@ class InterArrivalMonitor:
         """End of a TCU cycle: reset the per-cycle frame counts; the current (held) fault flag."""
         for a in self._ids.values():
             a.this_cycle = 0
-        return MonitorResult(self.fault(t_s), False)
+        return _PLAIN[(self.fault(t_s), False)]
 
     def fault(self, t_s: float) -> bool:
-        return any(self._active(a, t_s) for a in self._ids.values())
+        hold = self.hold_s
+        for a in self._ids.values():
+            fault_s = a.last_fault_s
+            if fault_s is not None and t_s - fault_s <= hold:
+                return True
+        return False
 
     def counts(self, frame_id: int) -> tuple[int, int]:
         """(floods, injections) detected so far on ``frame_id``."""
@@ -262,7 +272,7 @@ class WheelShaftPlausibility:
         """``shafts``: ``(speed_rad_s, engaged_gear)`` per input shaft (gear 0 = neutral).
         ``valid`` False (an input not valid) skips the check and keeps the debounce count."""
         if not valid:
-            return MonitorResult(self.debounce.fault, False)
+            return _PLAIN[(self.debounce.fault, False)]
         worst = 0.0
         for speed, gear in shafts:
             if not (1 <= gear <= len(self.ratios)) or abs(speed) < self.min_shaft:
@@ -274,7 +284,7 @@ class WheelShaftPlausibility:
                     worst = d if math.isfinite(d) else math.inf
         bad = worst > self.tol
         fault = self.debounce.update(bad)
-        return MonitorResult(fault, bad, f"wheel vs shaft {worst:.2f} m/s" if bad else "")
+        return MonitorResult(fault, bad, f"wheel vs shaft {worst:.2f} m/s") if bad else _PLAIN[(fault, False)]
 
 
 class MotorEnginePlausibility:
@@ -288,11 +298,11 @@ class MotorEnginePlausibility:
     def check(self, motor_speed_rad_s: float, engine_speed_rad_s: float, parallel: bool = True,
               valid: bool = True) -> MonitorResult:
         if not (valid and parallel):
-            return MonitorResult(self.debounce.fault, False)
+            return _PLAIN[(self.debounce.fault, False)]
         d = abs(motor_speed_rad_s - engine_speed_rad_s)
         bad = not d <= self.tol
         fault = self.debounce.update(bad)
-        return MonitorResult(fault, bad, f"motor vs engine {d:.1f} rad/s" if bad else "")
+        return MonitorResult(fault, bad, f"motor vs engine {d:.1f} rad/s") if bad else _PLAIN[(fault, False)]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -305,6 +315,7 @@ class ActuatorModel:
         self.tau_s = tau_s
         self.rate = rate_mm_s
         self.position_mm: float | None = None
+        self._pole: tuple[float, float, float] | None = None  # (dt, τ, 1 − exp(−dt/τ)) of the last step
 
     def reset(self, position_mm: float) -> None:
         self.position_mm = position_mm
@@ -313,7 +324,12 @@ class ActuatorModel:
         x = self.position_mm
         if x is None:
             x = command_mm
-        a = 1.0 - math.exp(-dt_s / self.tau_s) if self.tau_s > 0 else 1.0
+        pole = self._pole
+        if pole is not None and pole[0] == dt_s and pole[1] == self.tau_s:
+            a = pole[2]
+        else:
+            a = 1.0 - math.exp(-dt_s / self.tau_s) if self.tau_s > 0 else 1.0
+            self._pole = (dt_s, self.tau_s, a)
         dx = a * (command_mm - x)
         dmax = self.rate * dt_s
         dx = max(-dmax, min(dmax, dx))
@@ -343,14 +359,14 @@ class ClutchTrackingMonitor:
         if not (valid and math.isfinite(measured_mm) and math.isfinite(command_mm)):
             if math.isfinite(measured_mm):
                 self.model.reset(measured_mm)
-            return MonitorResult(self.debounce.fault, False)
+            return _PLAIN[(self.debounce.fault, False)]
         if self.model.position_mm is None:
             self.model.reset(measured_mm)
         predicted = self.model.step(command_mm, dt)
         err = measured_mm - predicted
         bad = abs(err) > self.tol
         fault = self.debounce.update(bad)
-        return MonitorResult(fault, bad, f"clutch tracking error {err:+.2f} mm" if bad else "")
+        return MonitorResult(fault, bad, f"clutch tracking error {err:+.2f} mm") if bad else _PLAIN[(fault, False)]
 
 
 class ClutchStuckMonitor:
@@ -390,7 +406,7 @@ class ClutchStuckMonitor:
             else:
                 self._closed_since = None
         if not valid:
-            return MonitorResult(self.fault, False)
+            return _PLAIN[(self.fault, False)]
         bad = False
         if self._open_since is not None and t_s - self._open_since >= self.settle_s - 1e-9:
             if not measured_mm <= self.kiss + self.open_margin:
@@ -400,7 +416,7 @@ class ClutchStuckMonitor:
             bad, kind = True, "stuck open"
         if bad and not self.fault:
             self.fault, self.kind = True, kind
-        return MonitorResult(self.fault, bad, self.kind if bad else "")
+        return MonitorResult(self.fault, bad, self.kind) if bad else _PLAIN[(self.fault, False)]
 
 
 # ----------------------------------------------------------------------------------------------
