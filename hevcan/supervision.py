@@ -51,6 +51,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 
+from e2e.p02 import e2e_p02_check
+
 from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
 from hevcan.fastinit import fast_init
 
@@ -209,6 +211,11 @@ class MessageRxState:
     missing_cycles: int = 0
     invalid_events: int = 0
 
+    @property
+    def valid(self) -> bool:
+        """Same as :attr:`MessageStatus.valid` of its snapshot: E2E_SM VALID with values."""
+        return self.sm.state is SmState.VALID and self.values is not None
+
 
 @fast_init
 @dataclass(frozen=True)
@@ -320,6 +327,8 @@ class RxSupervisor:
         self._echoes: dict[int, deque[tuple[float, bytes]]] = {
             i: deque(maxlen=capacity(i)) for i in self.own_tx_ids}
         self.diagnostic_ids = frozenset(diagnostic_ids)
+        #: IDs that are not simply unknown: consumed, sent by us, or diagnostic requests
+        self._known_ids = frozenset(self._rx) | self.own_tx_ids | self.diagnostic_ids
         self._diagnostic = 0
         self._e2e_errors = 0
         self._sequence_errors = 0
@@ -415,6 +424,10 @@ class RxSupervisor:
         rx = self._rx_plain.get(frame_id)
         if (rx is None or msg.is_error_frame or msg.is_remote_frame  # type: ignore[attr-defined]
                 or msg.is_extended_id or getattr(msg, "is_fd", False)):  # type: ignore[attr-defined]
+            if (rx is None and frame_id not in self._known_ids and not msg.is_error_frame  # type: ignore[attr-defined]
+                    and not msg.is_remote_frame):  # type: ignore[attr-defined]
+                self._unknown += 1  # an ID that is neither ours, nor consumed, nor diagnostic
+                return FrameVerdict.UNKNOWN_ID
             return self.on_frame(
                 frame_id,
                 msg.data,  # type: ignore[attr-defined]
@@ -433,8 +446,8 @@ class RxSupervisor:
         values = None
         if len(data) != length or (dlc is not None and dlc != length):
             verdict = FrameVerdict.LENGTH_ERROR
-        elif not self.codec.check_crc(spec, data):
-            verdict = FrameVerdict.CRC_ERROR
+        elif spec.data_id_list is not None and not e2e_p02_check(data, spec.data_id_list, length=length):
+            verdict = FrameVerdict.CRC_ERROR  # (CanCodec.check_crc inlined)
         else:
             verdict = FrameVerdict.OK
             if spec.data_id_list is not None:

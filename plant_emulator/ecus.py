@@ -21,12 +21,17 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from hevcan.fastinit import fast_init
-from hevcan.supervision import MessageStatus
+from hevcan.supervision import MessageRxState, MessageStatus
 
 from . import plantcan
 from .scenario import Scenario
 
 COMMAND_TIMEOUT_S = 0.100  # docs/DESIGN.md §4.2: fallback when valid commands stop for 100 ms
+
+#: What a command guard reads of a message's supervision: a snapshot (``MessageStatus``) or the
+#: supervisor's live state (``MessageRxState``, what the emulator passes every cycle): ``valid``,
+#: ``values`` and ``rx_time_s`` mean the same in both.
+CommandStatus = MessageStatus | MessageRxState
 
 
 class CommandGuard:
@@ -45,7 +50,7 @@ class CommandGuard:
         self.ever_valid = False
         self.losses = 0  # fallback entries after a valid command had been seen (the TCU was lost)
 
-    def update(self, status: MessageStatus, t_s: float) -> Mapping[str, float] | None:
+    def update(self, status: CommandStatus, t_s: float) -> Mapping[str, float] | None:
         """Values to apply now, or ``None`` (no valid command yet / fallback active)."""
         if status.valid:
             self.values = status.values
@@ -145,7 +150,7 @@ class Mcu:
         self.intervention = False
         self._parsed: tuple[Mapping[str, float], plantcan.MotorTorqueCommand] | None = None  # (values, command)
 
-    def update_command(self, status: MessageStatus, t_s: float) -> None:
+    def update_command(self, status: CommandStatus, t_s: float) -> None:
         """Re-evaluate the TCU command (on a new frame, a supervision tick or a timeout)."""
         values = self.guard.update(status, t_s)
         if values is None:
@@ -166,7 +171,7 @@ class Mcu:
             self.request_nm = hcu.motor_split_nm
         return self.request_nm
 
-    def update(self, status: MessageStatus, hcu: HcuOutput, t_s: float) -> float:
+    def update(self, status: CommandStatus, hcu: HcuOutput, t_s: float) -> float:
         self.update_command(status, t_s)
         return self.request(hcu)
 
@@ -180,7 +185,7 @@ class Cas:
         self.targets_mm = initial_mm
         self._parsed: tuple[Mapping[str, float], tuple[float, float]] | None = None  # (values, targets)
 
-    def update(self, status: MessageStatus, t_s: float) -> tuple[float, float]:
+    def update(self, status: CommandStatus, t_s: float) -> tuple[float, float]:
         values = self.guard.update(status, t_s)
         if values is not None:
             parsed = self._parsed
@@ -205,7 +210,7 @@ class Tss:
         self._was_fallback = False
         self._parsed: tuple[Mapping[str, float], plantcan.GearCommand] | None = None  # (values, command)
 
-    def update(self, status: MessageStatus, engaged: Callable[[], tuple[int, int]], t_s: float) -> tuple[int, int]:
+    def update(self, status: CommandStatus, engaged: Callable[[], tuple[int, int]], t_s: float) -> tuple[int, int]:
         """``engaged()`` gives the gears engaged now (read only when the fallback starts)."""
         values = self.guard.update(status, t_s)
         if values is not None:

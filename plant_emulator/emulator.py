@@ -119,6 +119,7 @@ class Emulator:
         self.cas = Cas((truth0.clutch1_position_mm, truth0.clutch2_position_mm))
         self.tss = Tss((truth0.shaft1_gear, truth0.shaft2_gear))
         self.faults = FaultSchedule(scenario.faults, self.codec)
+        self._has_faults = bool(self.faults)  # the schedule's kinds are fixed when it is built
 
         builders: dict[str, Callable[[], dict[str, float]]] = {
             plantcan.HCU_REQUEST: self.hcu.frame_values,
@@ -218,23 +219,27 @@ class Emulator:
         c1, c2 = self.cas.targets_mm
         g1, g2 = self.tss.targets
         faults = self.faults
-        if faults:
+        has_faults = self._has_faults
+        if has_faults:
             faults.update_plant(self.plant, ts)
         u = self.inputs
-        if u is None or (u.engine_torque_request_nm, u.motor_torque_request_nm, u.clutch1_position_cmd_mm,
-                         u.clutch2_position_cmd_mm, u.shaft1_gear_target, u.shaft2_gear_target) != (
-                engine, motor, c1, c2, g1, g2):
+        if u is None or u.engine_torque_request_nm != engine or u.motor_torque_request_nm != motor \
+                or u.clutch1_position_cmd_mm != c1 or u.clutch2_position_cmd_mm != c2 \
+                or u.shaft1_gear_target != g1 or u.shaft2_gear_target != g2:
             self.inputs = u = PlantInputs(engine, motor, c1, c2, g1, g2)
         self.plant.step(ts, u)
         self.steps += 1
         self._sensor_cache = None
 
+        due = self._due[k % self._period]
+        if not due and not has_faults:  # (a bus fault may send frames in any millisecond)
+            return []
         tx = self.tx
         saturate = self._saturate
         out: list[can.Message] = []
-        if faults:
+        if has_faults:
             pending: list[TxFrame] = []
-            for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+            for name, spec, cycle_ms, delay_ms, build in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
                 values = saturate(name, build())
@@ -245,7 +250,7 @@ class Emulator:
                 out.append(fr.msg)
             self._counters.fault_frames = dict(faults.applied)
         else:
-            for name, _spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+            for name, _spec, cycle_ms, delay_ms, build in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
                 out.append(tx.frame(name, saturate(name, build()), t_s))
@@ -291,9 +296,10 @@ class Emulator:
 
     def _update_commands(self, t_s: float) -> None:
         rx = self.rx
-        st_m = rx.status(plantcan.TCU_MOTOR_TORQUE_REQ)
-        st_c = rx.status(plantcan.TCU_CLUTCH_CMD)
-        st_g = rx.status(plantcan.TCU_GEAR_CMD)
+        # the live supervision state, read now (the guards read valid / values / rx_time_s)
+        st_m = rx.rx_state(plantcan.TCU_MOTOR_TORQUE_REQ)
+        st_c = rx.rx_state(plantcan.TCU_CLUTCH_CMD)
+        st_g = rx.rx_state(plantcan.TCU_GEAR_CMD)
         self.mcu.update_command(st_m, t_s)
         self.cas.update(st_c, t_s)
         self.tss.update(st_g, self._engaged_gears, t_s)

@@ -337,18 +337,24 @@ class Lockstep:
         period = self.tcu_period_ms
         clock = self.cycle_clock
         cycle_times = self.cycle_times_s
+        # bound once per run: the loop body is the hot path (3 µs of lookups per millisecond)
+        plant_drain, plant_send = plant_port.drain, plant_port.send
+        tcu_drain, tcu_send = tcu_port.drain, tcu_port.send
+        emu_rx, emu_step = emulator.on_message, emulator.step
+        tcu_rx, tcu_step = tcu.on_message, tcu.step
+        cycle_add = cycle_times.append
         wall0 = time.perf_counter()
         k0 = self.steps_done
         try:
             for k in range(k0, k0 + n_steps):
                 t = k / 1000.0
-                for msg in plant_port.drain():
-                    emulator.on_message(msg, t)
-                for msg in emulator.step(t):
+                for msg in plant_drain():
+                    emu_rx(msg, t)
+                for msg in emu_step(t):
                     if faults is not None and not msg.is_error_frame and faults.send_error(msg, t) is not None:
                         continue  # the plant's send() raised: the frame never reached the bus
                     msg.timestamp = t
-                    plant_port.send(msg)
+                    plant_send(msg)
                 if inj_port is not None:
                     for msg in self.injector(t):  # type: ignore[misc]
                         if self.injector_channel is not None:
@@ -358,14 +364,14 @@ class Lockstep:
                 if k % period == 0:
                     rx_blocked = any(ks.tcu_rx_blocked(t) for ks in tcu_side) if tcu_side else False
                     c0 = clock()
-                    received = tcu_port.drain()
+                    received = tcu_drain()
                     if not rx_blocked:
                         for msg in received:
-                            v = tcu.on_message(msg, t)
+                            v = tcu_rx(msg, t)
                             for o in frame_obs:
                                 o.on_tcu_frame(msg, t, v)
-                    tx = tcu.step(t)
-                    cycle_times.append(clock() - c0)
+                    tx = tcu_step(t)
+                    cycle_add(clock() - c0)
                     err = next((e for e in (ks.tcu_send_error(t) for ks in tcu_side) if e is not None), None) \
                         if tcu_side else None
                     if err is not None:
@@ -375,7 +381,7 @@ class Lockstep:
                         tcu.report_send_ok()
                         for msg in tx:
                             msg.timestamp = t
-                            tcu_port.send(msg)
+                            tcu_send(msg)
                     for o in cycle_obs:
                         o.on_tcu_cycle(self, t, tx)
                 for o in step_obs:

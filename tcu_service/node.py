@@ -80,9 +80,19 @@ class TcuNode:
     def on_message(self, msg: can.Message, t_s: float) -> FrameVerdict:
         """Feed a received frame; return the supervisor's verdict on it."""
         verdict = self.supervisor.on_message(msg, t_s)
-        self.verdicts[verdict] = self.verdicts.get(verdict, 0) + 1
+        verdicts = self.verdicts
+        verdicts[verdict] = verdicts.get(verdict, 0) + 1
         if self.diag is not None:
             self.diag.on_rx(msg, verdict, t_s)
+        if verdict is FrameVerdict.OK or verdict is FrameVerdict.UNKNOWN_ID:  # the common cases
+            frame_id = msg.arbitration_id
+            if frame_id in self._rx_names:
+                # the one flood / injection detector: the inter-arrival monitor (its thresholds
+                # live in tcu_service.monitors)
+                timing = self.monitors.on_frame(frame_id, t_s)
+                if timing.fault and timing.detail:  # a new injection / flood detection
+                    self.ladder.report_timing(t_s)
+            return verdict
         if verdict is FrameVerdict.WRONG_FORMAT:  # not the DBC message of its ID: ignored, counted
             return verdict
         if verdict is FrameVerdict.INTRUSION:
@@ -91,8 +101,6 @@ class TcuNode:
         name = self._rx_names.get(msg.arbitration_id)
         if name is None:
             return verdict
-        # the one flood / injection detector: the inter-arrival monitor (its thresholds live in
-        # tcu_service.monitors)
         timing = self.monitors.on_frame(msg.arbitration_id, t_s)
         if timing.fault and timing.detail:  # a new injection / flood detection
             self.ladder.report_timing(t_s)
