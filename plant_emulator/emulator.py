@@ -179,7 +179,7 @@ class Emulator:
             self._cmd_dirty = True
         elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
               and self.safe_state_seen_s is None and not self.holding):
-            values = self.rx.status(plantcan.TCU_STATUS).values
+            values = self.rx.rx_state(plantcan.TCU_STATUS).values
             if values is not None and plantcan.parse_tcu_status(values, self._phase_names).shift_phase == "SAFE_STATE":
                 self.safe_state_seen_s = t_s - self.scenario_start_s
         c = self._counters

@@ -89,7 +89,7 @@ class SensorModel:
         self._faults: dict[str, tuple[str, float | None]] = {}
         self._stuck_value: dict[str, float] = {}
         self._last: SensorReadings | None = None
-        self._plain = _plain_measure(self._std)  # the no-fault path as straight-line code
+        self._plain = _plain_measure(self._std, _GAUSS_INLINE)  # the no-fault path as straight-line code
 
     # --- fault hooks ----------------------------------------------------------------------------
     def set_fault(self, name: str, kind: str = "stuck", value: float | None = None) -> None:
@@ -126,7 +126,7 @@ class SensorModel:
         """Like :meth:`measure` with the true values as a tuple in :data:`SENSOR_NAMES` order."""
         if not self._faults:
             readings = object.__new__(SensorReadings)
-            readings.__dict__.update(self._plain(raw, self._rng.gauss))  # fast path for the frozen dataclass
+            readings.__dict__.update(self._plain(raw, self._rng))  # fast path for the frozen dataclass
             self._last = readings
             return readings
         if self._std or self._faults:
@@ -163,15 +163,32 @@ _BOOL_INDEX = (_INDEX["clutch1_fault"], _INDEX["clutch2_fault"])
 _INT_INDEX = (_INDEX["shaft1_gear"], _INDEX["shaft2_gear"])
 
 
-def _plain_measure(std: dict[str, float]):
-    """``f(raw, gauss)`` → the readings' field dict when no sensor fault is set: the noise draws
+def _plain_measure(std: dict[str, float], inline_gauss: bool):
+    """``f(raw, rng)`` → the readings' field dict when no sensor fault is set: the noise draws
     in ``std`` order, quantisation and the bool/int fields of :meth:`SensorModel.measure_values`,
-    written out once per model (the same operations in the same order, so the same values)."""
-    ns: dict[str, object] = {"round": round, "bool": bool, "int": int}
-    lines = ["def plain(raw, gauss):", f"    {', '.join(f'v{i}' for i in range(len(SENSOR_NAMES)))}, = raw"]
+    written out once per model (the same operations in the same order, so the same values).
+
+    With ``inline_gauss`` each draw is :meth:`random.Random.gauss` written out (the same
+    Box-Muller operations on ``rng.random()`` and the same spare value ``rng.gauss_next``, so the
+    same numbers and the same generator state, without a Python call per draw); otherwise
+    ``rng.gauss`` is called."""
+    ns: dict[str, object] = {"round": round, "bool": bool, "int": int, "TWOPI": random.TWOPI, "sqrt": math.sqrt,
+                             "log": math.log, "cos": math.cos, "sin": math.sin}
+    lines = ["def plain(raw, rng):", f"    {', '.join(f'v{i}' for i in range(len(SENSOR_NAMES)))}, = raw"]
+    if std:
+        lines += ["    rnd = rng.random", "    gn = rng.gauss_next"] if inline_gauss else ["    gauss = rng.gauss"]
     for name, sd in std.items():
-        ns[f"s{_INDEX[name]}"] = sd
-        lines.append(f"    v{_INDEX[name]} = v{_INDEX[name]} + gauss(0.0, s{_INDEX[name]})")
+        i = _INDEX[name]
+        ns[f"s{i}"] = sd
+        if inline_gauss:
+            lines += ["    z = gn", "    if z is None:", "        x2pi = rnd() * TWOPI",
+                      "        g2rad = sqrt(-2.0 * log(1.0 - rnd()))", "        z = cos(x2pi) * g2rad",
+                      "        gn = sin(x2pi) * g2rad", "    else:", "        gn = None",
+                      f"    v{i} = v{i} + (0.0 + z * s{i})"]
+        else:
+            lines.append(f"    v{i} = v{i} + gauss(0.0, s{i})")
+    if std and inline_gauss:
+        lines.append("    rng.gauss_next = gn")
     items = []
     for i, (name, res) in enumerate(zip(SENSOR_NAMES, _RES_BY_INDEX)):
         if res is not None:
@@ -187,3 +204,20 @@ def _plain_measure(std: dict[str, float]):
     lines.append("    return {" + ", ".join(items) + "}")
     exec(compile("\n".join(lines), "<sensor readings>", "exec"), ns)  # noqa: S102 - generated from the field list
     return ns["plain"]
+
+
+def _gauss_inline_matches() -> bool:
+    """True if the written-out draw gives this Python's ``random.Random.gauss`` numbers and state
+    (checked once at import on a scratch generator: five calls of 13 draws, so the spare value
+    crosses calls)."""
+    std = {name: 1.0 + 0.25 * k for k, name in enumerate(RESOLUTION)}
+    raw = tuple(0.0 for _ in SENSOR_NAMES)
+    a, b = random.Random(20261218), random.Random(20261218)
+    f, g = _plain_measure(std, True), _plain_measure(std, False)
+    for _ in range(5):
+        if f(raw, a) != g(raw, b) or a.getstate() != b.getstate() or a.gauss_next != b.gauss_next:
+            return False
+    return True
+
+
+_GAUSS_INLINE = _gauss_inline_matches()

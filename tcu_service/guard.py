@@ -101,43 +101,47 @@ class OutputGuard:
 
     def apply(self, out: TcuOutputs, inputs: TcuInputs, t_s: float) -> TcuOutputs:
         """Guarded copy of ``out`` for the cycle at ``t_s``."""
-        dt = self.config.period_s if self._t_prev is None else _clip(t_s - self._t_prev, 0.0, self.config.max_dt_s)
+        cfg = self.config
+        dt = cfg.period_s if self._t_prev is None else _clip(t_s - self._t_prev, 0.0, cfg.max_dt_s)
         self._t_prev = t_s
         if out.phase is ShiftPhase.SAFE_STATE:
             self.last_report = GuardReport()
             return self.safe_outputs(out, inputs)
         non_finite = False
         # --- clutches: finite, within the stroke
-        pos = {1: out.clutch1_target_mm, 2: out.clutch2_target_mm}
-        clutch_limited = False
-        for k, x in pos.items():
-            if not math.isfinite(x):
-                non_finite, x = True, 0.0
-            y = _clip(x, 0.0, self.stroke_mm)
-            clutch_limited |= y != x
-            pos[k] = y
+        stroke = self.stroke_mm
+        x1, x2 = out.clutch1_target_mm, out.clutch2_target_mm
+        if not math.isfinite(x1):
+            non_finite, x1 = True, 0.0
+        p1 = _clip(x1, 0.0, stroke)
+        if not math.isfinite(x2):
+            non_finite, x2 = True, 0.0
+        p2 = _clip(x2, 0.0, stroke)
+        clutch_limited = p1 != x1 or p2 != x2
         # --- synchronizers: change only with the clutch open
-        measured = {1: inputs.shaft1_gear, 2: inputs.shaft2_gear}
-        gears = {1: out.shaft1_gear_target, 2: out.shaft2_gear_target}
+        kiss = self.kiss_mm
+        m1, m2 = inputs.shaft1_gear, inputs.shaft2_gear
         gear_held = False
-        for s in (1, 2):
-            g = int(_clip(int(gears[s]), 0, GEAR_COUNT))
-            if g != measured[s] and (pos[s] > self.kiss_mm or inputs.clutch_position_mm(s) > self.kiss_mm):
-                g, gear_held = int(measured[s]), True
-            gears[s] = g
+        g1 = int(_clip(int(out.shaft1_gear_target), 0, GEAR_COUNT))
+        if g1 != m1 and (p1 > kiss or inputs.clutch1_position_mm > kiss):
+            g1, gear_held = int(m1), True
+        g2 = int(_clip(int(out.shaft2_gear_target), 0, GEAR_COUNT))
+        if g2 != m2 and (p2 > kiss or inputs.clutch2_position_mm > kiss):
+            g2, gear_held = int(m2), True
         # --- tie-up prevention
         tieup = False
-        engaged = all(measured[s] != 0 or gears[s] != 0 for s in (1, 2))
-        if engaged and pos[1] > self.kiss_mm and pos[2] > self.kiss_mm:
+        if (m1 != 0 or g1 != 0) and (m2 != 0 or g2 != 0) and p1 > kiss and p2 > kiss:
             need = max(abs(inputs.driver_torque_nm), abs(out.input_torque_request_nm), abs(inputs.input_torque_nm))
-            allowed = self.config.tieup_factor * need + self.config.tieup_margin_nm
-            cap = {k: self.map.torque_nm(x) for k, x in pos.items()}
-            if cap[1] + cap[2] > allowed:
+            allowed = cfg.tieup_factor * need + cfg.tieup_margin_nm
+            cap1, cap2 = self.map.torque_nm(p1), self.map.torque_nm(p2)
+            if cap1 + cap2 > allowed:
                 tieup = True
-                small = 1 if pos[1] < pos[2] else 2
-                big = 3 - small
-                rest = allowed - cap[big]
-                pos[small] = min(pos[small], self.map.position_mm(rest)) if rest > 0.0 else 0.0
+                if p1 < p2:  # the smaller one gives way
+                    rest = allowed - cap2
+                    p1 = min(p1, self.map.position_mm(rest)) if rest > 0.0 else 0.0
+                else:
+                    rest = allowed - cap1
+                    p2 = min(p2, self.map.position_mm(rest)) if rest > 0.0 else 0.0
         # --- motor torque: limit, slew, bumpless start
         limit = self.motor_limit_nm(inputs)
         active = out.torque_intervention
@@ -149,7 +153,7 @@ class OutputGuard:
             lim = _clip(request, -limit, limit)
             motor_limited = lim != request
             prev = self._prev_request if self._prev_request is not None else _clip(inputs.motor_torque_nm, -limit, limit)
-            step = self.config.motor_slew_nm_s * dt
+            step = cfg.motor_slew_nm_s * dt
             slewed = _clip(lim, prev - step, prev + step)
             motor_slewed = slewed != lim
             request = _clip(slewed, -limit, limit)
@@ -157,11 +161,18 @@ class OutputGuard:
         else:
             request = _clip(request if math.isfinite(request) else 0.0, -limit, limit)
             self._prev_request = None
-        self.last_report = GuardReport(motor_limited, motor_slewed, clutch_limited, gear_held, tieup, non_finite)
+        key = (motor_limited, motor_slewed, clutch_limited, gear_held, tieup, non_finite)
+        report = _REPORTS.get(key)
+        if report is None:  # at most 2^6 distinct reports: build each once (frozen, shared)
+            report = _REPORTS[key] = GuardReport(*key)
+        self.last_report = report
         if (request == out.motor_torque_request_nm and active == out.torque_intervention
-                and pos[1] == out.clutch1_target_mm and pos[2] == out.clutch2_target_mm
-                and gears[1] == out.shaft1_gear_target and gears[2] == out.shaft2_gear_target):
+                and p1 == out.clutch1_target_mm and p2 == out.clutch2_target_mm
+                and g1 == out.shaft1_gear_target and g2 == out.shaft2_gear_target):
             return out  # nothing to change (the common case)
         return replace(out, motor_torque_request_nm=request, torque_intervention=active,
-                       clutch1_target_mm=pos[1], clutch2_target_mm=pos[2],
-                       shaft1_gear_target=gears[1], shaft2_gear_target=gears[2])
+                       clutch1_target_mm=p1, clutch2_target_mm=p2,
+                       shaft1_gear_target=g1, shaft2_gear_target=g2)
+
+
+_REPORTS: dict[tuple[bool, ...], GuardReport] = {}

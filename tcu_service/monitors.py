@@ -489,12 +489,13 @@ class TcuMonitors:
         # measurement, so they start from where the clutch is
         self._commanded_cycles = self._commanded_cycles + 1 if last_outputs is not None else 0
         clutch_ok = inputs.clutch_validity.valid and self._commanded_cycles > ACTUATOR_GRACE_CYCLES
-        for k in (1, 2):
-            meas = inputs.clutch_position_mm(k)
+        slip_known = inputs.engine_validity.valid and inputs.shafts_validity.valid
+        w_in = inputs.input_speed_rad_s
+        for k, meas, shaft_speed in ((1, inputs.clutch1_position_mm, inputs.shaft1_speed_rad_s),
+                                     (2, inputs.clutch2_position_mm, inputs.shaft2_speed_rad_s)):
             cmd = last_outputs.clutch_target_mm(k) if last_outputs is not None else meas
             actuator |= self._note("actuator", self.tracking[k].check(t_s, cmd, meas, clutch_ok))
-            slip = (inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(k)
-                    if inputs.engine_validity.valid and inputs.shafts_validity.valid else None)
+            slip = w_in - shaft_speed if slip_known else None
             actuator |= self._note("actuator", self.stuck[k].check(t_s, cmd, meas, slip, clutch_ok))
         reason = ""
         for bit, on in (("actuator", actuator), ("plausibility", plaus), ("timing", timing)):

@@ -37,6 +37,23 @@ def _ranges(codec: CanCodec, name: str) -> dict[str, tuple[float, float]]:
     return {s.name: (s.minimum, s.maximum) for s in codec.spec(name).signals}
 
 
+@functools.lru_cache(maxsize=32)
+def _status_caps(codec: CanCodec) -> tuple[float, float, float]:
+    """DBC maxima of the saturating ``TCU_Status`` counters (cached per codec)."""
+    r = _ranges(codec, TCU_STATUS)
+    return r["CycleOverruns"][1], r["E2EErrorCount"][1], r["DtcEventCount"][1]
+
+
+_DEBUG_SIGNALS = ("SlipSpeedEstimate", "SlipSpeedReference", "OutputTorqueEstimate", "OutputTorqueReference")
+
+
+@functools.lru_cache(maxsize=32)
+def _debug_ranges(codec: CanCodec) -> tuple[tuple[float, float], ...]:
+    """DBC ``[min|max]`` of the ``TCU_ControlDebug`` signals in :data:`_DEBUG_SIGNALS` order."""
+    r = _ranges(codec, TCU_CONTROL_DEBUG)
+    return tuple(r[k] for k in _DEBUG_SIGNALS)
+
+
 def _clamp(value: float, lo: float, hi: float) -> float:
     if value != value:  # NaN
         return 0.0 if lo <= 0.0 <= hi else lo
@@ -62,7 +79,7 @@ def create_gear_cmd(tx: E2ETransmitter, shaft1_gear: int, shaft2_gear: int, t_s:
 
 
 def create_status(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> can.Message:
-    r = _ranges(tx.codec, TCU_STATUS)
+    max_overruns, max_e2e, max_dtc = _status_caps(tx.codec)
     f = out.faults
     return tx.frame(TCU_STATUS, {
         "CurrentGear": int(out.current_gear),
@@ -77,22 +94,21 @@ def create_status(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> can.
         "FaultActuator": int(f.actuator),
         "ShiftRefused": int(f.shift_refused),
         "FaultTiming": int(f.timing),
-        "CycleOverruns": int(min(out.cycle_overruns, r["CycleOverruns"][1])),
-        "E2EErrorCount": int(min(out.e2e_error_count, r["E2EErrorCount"][1])),
-        "DtcEventCount": int(min(out.dtc_event_count, r["DtcEventCount"][1])),
+        "CycleOverruns": int(min(out.cycle_overruns, max_overruns)),
+        "E2EErrorCount": int(min(out.e2e_error_count, max_e2e)),
+        "DtcEventCount": int(min(out.dtc_event_count, max_dtc)),
     }, t_s)
 
 
 def create_control_debug(tx: E2ETransmitter, slip_est_rad_s: float, slip_ref_rad_s: float,
                          torque_est_nm: float, torque_ref_nm: float, t_s: float = 0.0) -> can.Message:
-    r = _ranges(tx.codec, TCU_CONTROL_DEBUG)
-    values = {
-        "SlipSpeedEstimate": slip_est_rad_s,
-        "SlipSpeedReference": slip_ref_rad_s,
-        "OutputTorqueEstimate": torque_est_nm,
-        "OutputTorqueReference": torque_ref_nm,
-    }
-    return tx.frame(TCU_CONTROL_DEBUG, {k: _clamp(float(v), *r[k]) for k, v in values.items()}, t_s)
+    (lo0, hi0), (lo1, hi1), (lo2, hi2), (lo3, hi3) = _debug_ranges(tx.codec)
+    return tx.frame(TCU_CONTROL_DEBUG, {
+        "SlipSpeedEstimate": _clamp(float(slip_est_rad_s), lo0, hi0),
+        "SlipSpeedReference": _clamp(float(slip_ref_rad_s), lo1, hi1),
+        "OutputTorqueEstimate": _clamp(float(torque_est_nm), lo2, hi2),
+        "OutputTorqueReference": _clamp(float(torque_ref_nm), lo3, hi3),
+    }, t_s)
 
 
 def create_frames(tx: E2ETransmitter, out: TcuOutputs, t_s: float = 0.0) -> list[can.Message]:
