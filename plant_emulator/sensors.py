@@ -172,7 +172,7 @@ def _plain_measure(std: dict[str, float], inline_gauss: bool):
     Box-Muller operations on ``rng.random()`` and the same spare value ``rng.gauss_next``, so the
     same numbers and the same generator state, without a Python call per draw); otherwise
     ``rng.gauss`` is called."""
-    ns: dict[str, object] = {"round": round, "bool": bool, "int": int, "TWOPI": random.TWOPI, "sqrt": math.sqrt,
+    ns: dict[str, object] = {"round": round, "bool": bool, "int": int, "TWOPI": 2.0 * math.pi, "sqrt": math.sqrt,
                              "log": math.log, "cos": math.cos, "sin": math.sin}
     lines = ["def plain(raw, rng):", f"    {', '.join(f'v{i}' for i in range(len(SENSOR_NAMES)))}, = raw"]
     if std:
@@ -215,7 +215,7 @@ def _gauss_inline_matches() -> bool:
     a, b = random.Random(20261218), random.Random(20261218)
     f, g = _plain_measure(std, True), _plain_measure(std, False)
     for _ in range(5):
-        if f(raw, a) != g(raw, b) or a.getstate() != b.getstate() or a.gauss_next != b.gauss_next:
+        if f(raw, a) != g(raw, b) or a.getstate() != b.getstate():  # (the state holds the spare value)
             return False
     return True
 
