@@ -340,34 +340,34 @@ class Emulator:
 
     def _parse_commands(self) -> ReceivedCommands:
         st = self.rx.rx_state  # only the published values are read: no snapshot needed
-        kw: dict[str, Any] = {}
+        motor, active = _NAN, False
+        c1 = c2 = _NAN
+        g1 = g2 = cur = tgt = None
+        phase = "NONE"
+        slip_est = slip_ref = t_est = t_ref = _NAN
         v = st(plantcan.TCU_MOTOR_TORQUE_REQ).values
         if v is not None:
             m = plantcan.parse_tcu_motor_torque_req(v)
-            kw.update(motor_torque_cmd_nm=m.motor_torque_nm, torque_intervention_active=m.intervention_active)
+            motor, active = m.motor_torque_nm, m.intervention_active
         v = st(plantcan.TCU_CLUTCH_CMD).values
         if v is not None:
             c = plantcan.parse_tcu_clutch_cmd(v)
-            kw.update(clutch1_position_cmd_mm=c.clutch1_position_mm, clutch2_position_cmd_mm=c.clutch2_position_mm)
+            c1, c2 = c.clutch1_position_mm, c.clutch2_position_mm
         v = st(plantcan.TCU_GEAR_CMD).values
         if v is not None:
             g = plantcan.parse_tcu_gear_cmd(v)
-            kw.update(shaft1_gear_target=None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear,
-                      shaft2_gear_target=None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear)
+            g1 = None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear
+            g2 = None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear
         v = st(plantcan.TCU_STATUS).values
         if v is not None:
             s = plantcan.parse_tcu_status(v, self._phase_names)
-            kw.update(shift_phase=s.shift_phase, current_gear=s.current_gear, target_gear=s.target_gear)
+            phase, cur, tgt = s.shift_phase, s.current_gear, s.target_gear
         v = st(plantcan.TCU_CONTROL_DEBUG).values
         if v is not None:
             d = plantcan.parse_tcu_control_debug(v)
-            kw.update(
-                slip_speed_estimate_rad_s=d.slip_speed_estimate_rad_s,
-                slip_ref_rad_s=d.slip_speed_reference_rad_s,
-                output_torque_est_nm=d.output_torque_estimate_nm,
-                output_torque_ref_nm=d.output_torque_reference_nm,
-            )
-        return ReceivedCommands(**kw)
+            slip_est, slip_ref = d.slip_speed_estimate_rad_s, d.slip_speed_reference_rad_s
+            t_est, t_ref = d.output_torque_estimate_nm, d.output_torque_reference_nm
+        return ReceivedCommands(motor, active, c1, c2, g1, g2, phase, cur, tgt, slip_est, slip_ref, t_est, t_ref)
 
     @property
     def fallbacks_active(self) -> dict[str, bool]:

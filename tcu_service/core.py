@@ -180,6 +180,8 @@ class TcuController:
         self.ipc: InertiaPhaseControl | None = None
         self._obs_pair: int | None = None
         self._torque_est = 0.0
+        # output_torque_bound_nm per pair, for (cal, config, clutch map, its calibration)
+        self._bound_memo: tuple[object, object, object, object, dict[int, float]] | None = None
         self._clock = 0.0  # shift clock: stops while a shift holds on invalid inputs
         self._t_prev: float | None = None
         # commands of the previous cycle (the observer needs the torque applied over the interval)
@@ -347,11 +349,17 @@ class TcuController:
     def output_torque_bound_nm(self, pair: int) -> float:
         """Largest output-shaft torque (N·m, magnitude) the estimate may show in the gear pair
         ``pair → pair+1`` (or fixed gear ``pair``): see ``CoreConfig.observer_bound_margin``."""
-        cal, c = self.cal, self.config
-        source = max(self.clutch_map.capacity_nm * c.observer_bound_mu_ratio,
-                     cal.engine_torque_max_nm + cal.motor_torque_max_nm)
-        gears = [g for g in (pair, pair + 1) if 1 <= g <= GEAR_COUNT]
-        return c.observer_bound_margin * source * max(cal.overall_ratio(g) for g in gears)
+        cal, c, cmap = self.cal, self.config, self.clutch_map
+        memo = self._bound_memo  # per pair, for this cal / config / clutch map
+        if memo is None or memo[0] is not cal or memo[1] is not c or memo[2] is not cmap or memo[3] is not cmap.cal:
+            memo = self._bound_memo = (cal, c, cmap, cmap.cal, {})
+        bound = memo[4].get(pair)
+        if bound is None:
+            source = max(cmap.capacity_nm * c.observer_bound_mu_ratio,
+                         cal.engine_torque_max_nm + cal.motor_torque_max_nm)
+            gears = [g for g in (pair, pair + 1) if 1 <= g <= GEAR_COUNT]
+            bound = memo[4][pair] = c.observer_bound_margin * source * max(cal.overall_ratio(g) for g in gears)
+        return bound
 
     # ------------------------------------------------------------------ outputs
     def _outputs(self, inputs: TcuInputs, r: Reactions, *, clutch: dict[int, float], positions: dict[int, float],

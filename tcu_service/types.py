@@ -10,10 +10,10 @@ names and numbers match the DBC.
 from __future__ import annotations
 
 import enum
-import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Generic, Literal, TypeVar, overload
 
 from hevcan.fastinit import fast_init
 
@@ -85,6 +85,36 @@ INVALID = InputValidity()
 VALID = InputValidity(valid=True, ever_valid=True, stale_s=0.0, e2e_fault=False)
 
 
+_T = TypeVar("_T")
+
+
+class _once(Generic[_T]):
+    """``functools.cached_property`` without its lock (Python 3.11 takes an RLock on every first
+    access, the cost of the computation itself here): computed on first access, then stored in
+    the instance ``__dict__``, which shadows this non-data descriptor from then on."""
+
+    def __init__(self, fn: Callable[[Any], _T]) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, cls: type | None = None) -> _once[_T]: ...
+
+    @overload
+    def __get__(self, obj: object, cls: type | None = None) -> _T: ...
+
+    def __get__(self, obj: object | None, cls: type | None = None) -> _once[_T] | _T:
+        if obj is None:
+            return self
+        value = self.fn(obj)
+        obj.__dict__[self.name] = value
+        return value
+
+
 @fast_init
 @dataclass(frozen=True)
 class TcuInputs:
@@ -134,21 +164,21 @@ class TcuInputs:
 
     # derived views, computed once per snapshot (cached_property writes the instance __dict__
     # directly, which a frozen dataclass allows)
-    @functools.cached_property
+    @_once
     def validities(self) -> tuple[InputValidity, ...]:
         return (self.hcu_validity, self.engine_validity, self.motor_validity,
                 self.wheels_validity, self.clutch_validity, self.shafts_validity)
 
-    @functools.cached_property
+    @_once
     def all_valid(self) -> bool:
         return all(v.valid for v in self.validities)
 
-    @functools.cached_property
+    @_once
     def max_stale_s(self) -> float:
         """Largest ``stale_s`` over all required inputs (0 if all valid)."""
         return max(v.stale_s for v in self.validities)
 
-    @functools.cached_property
+    @_once
     def max_not_valid_s(self) -> float:
         """Largest ``not_valid_s`` over all required inputs (0 if all valid)."""
         return max(v.not_valid_s for v in self.validities)
