@@ -492,13 +492,43 @@ class E2ETransmitter:
             data[1] |= counter  # type: ignore[index]
             e2e_p02_protect(data, data_id_list, length=length, increment_counter=False)
         counters[name] = (counter + 1) % COUNTER_MODULO
-        return can.Message(
-            arbitration_id=frame_id,
-            data=data,
-            is_extended_id=False,
-            dlc=length,
-            timestamp=timestamp_s,
-        )
+        if not _PLAIN_MESSAGE_SLOTS:
+            return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, dlc=length,
+                               timestamp=timestamp_s)
+        # what can.Message(arbitration_id=…, data=bytearray, is_extended_id=False, dlc=…,
+        # timestamp=…) sets, slot by slot (its __init__ is a third of the frame's cost)
+        msg = _new_message(can.Message)
+        msg.timestamp = timestamp_s
+        msg.arbitration_id = frame_id
+        msg.is_extended_id = False
+        msg.is_remote_frame = False
+        msg.is_error_frame = False
+        msg.channel = None
+        msg.is_fd = False
+        msg.is_rx = True
+        msg.bitrate_switch = False
+        msg.error_state_indicator = False
+        msg.data = data if type(data) is bytearray else bytearray(data)
+        msg.dlc = length
+        return msg
 
     def next_counter(self, name: str) -> int:
         return self._counters.get(name, 0)
+
+
+_new_message = object.__new__
+#: The slots set above are all of can.Message's, with the values its constructor gives them
+#: (checked once against a real constructor call; otherwise frames use the constructor).
+_PLAIN_MESSAGE_SLOTS = (
+    set(getattr(can.Message, "__slots__", ())) - {"__weakref__"} == {
+        "arbitration_id", "bitrate_switch", "channel", "data", "dlc", "error_state_indicator", "is_error_frame",
+        "is_extended_id", "is_fd", "is_remote_frame", "is_rx", "timestamp"}
+    and can.Message.__new__ is object.__new__
+)
+if _PLAIN_MESSAGE_SLOTS:
+    _ref = can.Message(arbitration_id=1, data=bytearray(2), is_extended_id=False, dlc=2, timestamp=0.5)
+    _PLAIN_MESSAGE_SLOTS = {k: getattr(_ref, k) for k in can.Message.__slots__ if k != "__weakref__"} == {
+        "arbitration_id": 1, "bitrate_switch": False, "channel": None, "data": bytearray(2), "dlc": 2,
+        "error_state_indicator": False, "is_error_frame": False, "is_extended_id": False, "is_fd": False,
+        "is_remote_frame": False, "is_rx": True, "timestamp": 0.5}
+    del _ref

@@ -145,6 +145,9 @@ class E2EStateMachine:
         self._init = (config.max_err_init, config.min_ok_init)
         self._valid = (config.max_err_valid, config.min_ok_valid)
         self._invalid = (config.max_err_invalid, config.min_ok_invalid)
+        #: OKs in a full window that keep a VALID machine VALID on one more OK (-1: never)
+        self._steady_ok = config.window_size if (config.min_ok_valid <= config.window_size
+                                                 and config.max_err_valid >= 0) else -1
 
     def reset(self) -> None:
         self.state = SmState.NODATA
@@ -486,7 +489,14 @@ class RxSupervisor:
                 self._sequence_errors += 1
         rx.frames_since_tick += 1
         rx.last_frame_time_s = t_s
-        self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
+        sm = rx.sm
+        if verdict is FrameVerdict.OK and sm.state is _VALID and sm._ok == sm._steady_ok:
+            # VALID with a window of OKs: one more OK leaves window, counts and state as they
+            # are (what check + _feed would do, without rotating identical entries)
+            rx.ever_valid = True
+            rx.last_valid_time_s = t_s
+        else:
+            self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
         return verdict
 
     def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
