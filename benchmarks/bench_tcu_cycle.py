@@ -47,6 +47,18 @@ from plant_emulator.scenario import load_scenario
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Ticker
 
+#: Targets of the compute part with the five sends (docs/RESULTS.md, speed table).
+TARGET_MEDIAN_US = 200.0
+TARGET_P99_US = 500.0
+
+
+def verdict(median_us: float, p99_us: float) -> str:
+    """One line: the with-sends figures against the targets."""
+    ok = median_us <= TARGET_MEDIAN_US and p99_us <= TARGET_P99_US
+    return (f"targets median ≤ {TARGET_MEDIAN_US:.0f} µs, p99 ≤ {TARGET_P99_US:.0f} µs (with the sends): "
+            f"{'PASS' if ok else 'FAIL'} (median {median_us:.0f} µs, p99 {p99_us:.0f} µs; 2 cores shared with "
+            f"other work: absolute figures vary with the load)")
+
 
 def _q(xs: list[float], p: float) -> float:
     s = sorted(xs)
@@ -221,6 +233,7 @@ def side_by_side(args) -> int:
     a, b = summary["this tree"], summary["before"]
     print(f"ratio before / this tree: median {b['median'] / a['median']:.2f}×, p99 {b['p99'] / a['p99']:.2f}× "
           f"(2 cores shared with other work: absolute figures vary with the load)")
+    print(f"this tree: {verdict(a['median'], a['p99'])}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"rounds": got, "summary": summary}, fh, indent=2)
@@ -261,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
               f"p99 {r['compute_p99_us']:.0f} µs, max {r['compute_max_us']:.0f} µs; "
               f"with 5 sends: median {r['with_send_median_us']:.0f} µs, p99 {r['with_send_p99_us']:.0f} µs",
               flush=True)
+        print(verdict(r["with_send_median_us"], r["with_send_p99_us"]), flush=True)
     runs = [] if args.no_ticker else ([] if args.skip_idle else [False]) + ([True] if args.load else [])
     for load in runs:
         r = bench_ticker(cycles, args.controller, args.ticker, load)
