@@ -502,4 +502,9 @@ class TcuMonitors:
             if on:
                 reason = self.first_reason.get(bit, bit)
                 break
+        if not (timing or plaus or actuator):
+            return _CLEAR_FLAGS  # the common case (frozen, shared)
         return MonitorFlags(timing, plaus, actuator, reason)
+
+
+_CLEAR_FLAGS = MonitorFlags()
