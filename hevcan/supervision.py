@@ -399,30 +399,15 @@ class RxSupervisor:
                 return FrameVerdict.DIAGNOSTIC
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
-        verdict, values, good = self._check(rx, bytes(data), dlc)
-        rx.counts[verdict] = rx.counts.get(verdict, 0) + 1
-        if good:
-            rx.good_time_s = t_s
-        if verdict is FrameVerdict.OK:
-            rx.values = values
-            rx.rx_time_s = t_s
-        else:
-            rx.last_error = verdict
-            if verdict in (FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR):
-                self._e2e_errors += 1
-            else:
-                self._sequence_errors += 1
-        rx.frames_since_tick += 1
-        rx.last_frame_time_s = t_s
-        self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
-        return verdict
+        return self._receive(rx, bytes(data), dlc, t_s)
 
     def on_message(self, msg: object, t_s: float) -> FrameVerdict:
         """:meth:`on_frame` for a ``can.Message``.
 
-        The common case — a classical 11-bit data frame of one of our RX messages — is checked
-        here in one pass (the same checks in the same order as :meth:`on_frame` and
-        :meth:`_check`, same verdicts and state); anything else goes through :meth:`on_frame`."""
+        The common cases are routed here without :meth:`on_frame`'s format checks: a classical
+        11-bit data frame of one of our RX messages goes straight to the checks of that message
+        (what :meth:`on_frame` does for it after its routing), an ID that is neither consumed,
+        nor ours, nor diagnostic is UNKNOWN_ID; anything else goes through :meth:`on_frame`."""
         frame_id = msg.arbitration_id  # type: ignore[attr-defined]
         rx = self._rx_plain.get(frame_id)
         if (rx is None or msg.is_error_frame or msg.is_remote_frame  # type: ignore[attr-defined]
@@ -441,8 +426,21 @@ class RxSupervisor:
                 is_error=msg.is_error_frame,  # type: ignore[attr-defined]
                 is_fd=bool(getattr(msg, "is_fd", False)),
             )
-        data = bytes(msg.data)  # type: ignore[attr-defined]
-        dlc = msg.dlc  # type: ignore[attr-defined]
+        return self._receive(rx, bytes(msg.data), msg.dlc, t_s)  # type: ignore[attr-defined]
+
+    def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
+        """(is_extended, is_fd) of ``frame_id`` in the DBC (an own TX ID or an RX message)."""
+        if rx is not None:
+            return rx.spec.is_extended, rx.spec.is_fd
+        spec = self._own_specs.get(frame_id)
+        return (spec.is_extended, spec.is_fd) if spec is not None else (False, False)
+
+    def _receive(self, rx: MessageRxState, data: bytes, dlc: int | None, t_s: float) -> FrameVerdict:
+        """One frame of RX message ``rx``: length, then the Profile 22 CRC, then the counter delta
+        against the last CRC-valid counter, then decode and the DBC range check (see the module
+        docstring); the verdict goes into the counts and the E2E state machine. Only an OK frame
+        publishes its values; *good* (length, CRC and range passed, counter moved) refreshes
+        ``good_time_s``."""
         spec = rx.spec
         length = spec.length
         good = False
@@ -465,7 +463,7 @@ class RxSupervisor:
                         verdict = FrameVerdict.WRONG_SEQUENCE
             if verdict is not FrameVerdict.REPEATED:
                 try:
-                    values = self.codec.decode_checked(frame_id, data)
+                    values = self.codec.decode_checked(spec.frame_id, data)
                 except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
                     values = None
                 if values is None:
@@ -498,44 +496,6 @@ class RxSupervisor:
         else:
             self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
         return verdict
-
-    def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
-        """(is_extended, is_fd) of ``frame_id`` in the DBC (an own TX ID or an RX message)."""
-        if rx is not None:
-            return rx.spec.is_extended, rx.spec.is_fd
-        spec = self._own_specs.get(frame_id)
-        return (spec.is_extended, spec.is_fd) if spec is not None else (False, False)
-
-    def _check(
-        self, rx: MessageRxState, data: bytes, dlc: int | None
-    ) -> tuple[FrameVerdict, dict[str, float] | None, bool]:
-        """(verdict, decoded values if OK, *good*: length, CRC and range passed, not REPEATED)."""
-        spec = rx.spec
-        if len(data) != spec.length or (dlc is not None and dlc != spec.length):
-            return FrameVerdict.LENGTH_ERROR, None, False
-        if not self.codec.check_crc(spec, data):
-            return FrameVerdict.CRC_ERROR, None, False
-        sequence = FrameVerdict.OK
-        if spec.protected:
-            counter = data[1] & 0x0F
-            previous = rx.last_counter
-            rx.last_counter = counter
-            if previous is not None:
-                delta = (counter - previous) % COUNTER_MODULO
-                if delta == 0:
-                    return FrameVerdict.REPEATED, None, False
-                if delta > self.config.max_delta_counter:
-                    sequence = FrameVerdict.WRONG_SEQUENCE
-        try:
-            values = self.codec.decode_checked(spec.frame_id, data)
-        except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
-            values = None
-        if values is None:  # undecodable or a signal outside its DBC range
-            # the sequence verdict wins for the E2E_SM; either way not good
-            return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
-        if sequence is FrameVerdict.WRONG_SEQUENCE:
-            return FrameVerdict.WRONG_SEQUENCE, None, True
-        return FrameVerdict.OK, values, True
 
     def _feed(self, rx: MessageRxState, status: E2EProfileStatus, t_s: float) -> None:
         before = rx.sm.state
