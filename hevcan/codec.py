@@ -136,8 +136,13 @@ class _IntelLayout:
             mask, start = (1 << s.length) - 1, s.start
             kind = type(inner).__name__ if not inner.is_float else "float"
             if kind == "LinearConversion":
-                to_raw = f"round(({{v}} - {of}) / {sc})"
-                to_phys = f"raw * {sc} + {of}"
+                if of == "0" and getattr(inner, "scale", 1) > 0:
+                    # an integer offset 0 changes neither value nor type (x − 0 is x; raw·scale
+                    # with a positive scale is never −0.0, so + 0 is the identity): left out
+                    to_raw, to_phys = f"round({{v}} / {sc})", f"raw * {sc}"
+                else:
+                    to_raw = f"round(({{v}} - {of}) / {sc})"
+                    to_phys = f"raw * {sc} + {of}"
             elif kind == "IdentityConversion":
                 to_raw, to_phys = "round({v})", "raw"
             else:
