@@ -51,6 +51,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 
+from e2e.p02 import e2e_p02_check
+
 from hevcan.codec import COUNTER_MODULO, CanCodec, MessageSpec
 from hevcan.fastinit import fast_init
 
@@ -138,6 +140,14 @@ class E2EStateMachine:
         self._window: deque[E2EProfileStatus] = deque()
         self._ok = 0  # OK / ERROR statuses in the window (kept with it, not recounted per frame)
         self._err = 0
+        # the (frozen) configuration as plain attributes: read on every frame
+        self._size = config.window_size
+        self._init = (config.max_err_init, config.min_ok_init)
+        self._valid = (config.max_err_valid, config.min_ok_valid)
+        self._invalid = (config.max_err_invalid, config.min_ok_invalid)
+        #: OKs in a full window that keep a VALID machine VALID on one more OK (-1: never)
+        self._steady_ok = config.window_size if (config.min_ok_valid <= config.window_size
+                                                 and config.max_err_valid >= 0) else -1
 
     def reset(self) -> None:
         self.state = SmState.NODATA
@@ -145,36 +155,43 @@ class E2EStateMachine:
         self._ok = self._err = 0
 
     def check(self, status: E2EProfileStatus) -> SmState:
-        c = self.config
-        if self.state is SmState.NODATA:
-            if status is E2EProfileStatus.ERROR or status is E2EProfileStatus.NONEWDATA:
-                return self.state
-            self.state = SmState.INIT
+        state = self.state
+        if state is _NODATA:
+            if status is _ST_ERROR or status is _ST_NONEWDATA:
+                return state
+            self.state = state = _INIT
         window = self._window
-        if len(window) == c.window_size:
+        if len(window) == self._size:
             old = window.popleft()
-            if old is E2EProfileStatus.OK:
+            if old is _ST_OK:
                 self._ok -= 1
-            elif old is E2EProfileStatus.ERROR:
+            elif old is _ST_ERROR:
                 self._err -= 1
         window.append(status)
-        if status is E2EProfileStatus.OK:
+        if status is _ST_OK:
             self._ok += 1
-        elif status is E2EProfileStatus.ERROR:
+        elif status is _ST_ERROR:
             self._err += 1
         ok, err = self._ok, self._err
-        if self.state is SmState.INIT:
-            if err <= c.max_err_init and ok >= c.min_ok_init:
-                self.state = SmState.VALID
-            elif err > c.max_err_init:
-                self.state = SmState.INVALID
-        elif self.state is SmState.VALID:
-            if not (err <= c.max_err_valid and ok >= c.min_ok_valid):
-                self.state = SmState.INVALID
-        elif self.state is SmState.INVALID:
-            if err <= c.max_err_invalid and ok >= c.min_ok_invalid:
-                self.state = SmState.VALID
-        return self.state
+        if state is _VALID:
+            max_err, min_ok = self._valid
+            if not (err <= max_err and ok >= min_ok):
+                self.state = state = _INVALID
+        elif state is _INIT:
+            max_err, min_ok = self._init
+            if err <= max_err and ok >= min_ok:
+                self.state = state = _VALID
+            elif err > max_err:
+                self.state = state = _INVALID
+        elif state is _INVALID:
+            max_err, min_ok = self._invalid
+            if err <= max_err and ok >= min_ok:
+                self.state = state = _VALID
+        return state
+
+
+_NODATA, _INIT, _VALID, _INVALID = SmState.NODATA, SmState.INIT, SmState.VALID, SmState.INVALID
+_ST_OK, _ST_ERROR, _ST_NONEWDATA = E2EProfileStatus.OK, E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA
 
 
 @dataclass
@@ -196,6 +213,11 @@ class MessageRxState:
     counts: dict[FrameVerdict, int] = field(default_factory=dict)
     missing_cycles: int = 0
     invalid_events: int = 0
+
+    @property
+    def valid(self) -> bool:
+        """Same as :attr:`MessageStatus.valid` of its snapshot: E2E_SM VALID with values."""
+        return self.sm.state is SmState.VALID and self.values is not None
 
 
 @fast_init
@@ -285,6 +307,10 @@ class RxSupervisor:
             self._rx[spec.frame_id] = MessageRxState(spec=spec, sm=E2EStateMachine(self.config))
         self._by_name = {s.spec.name: s for s in self._rx.values()}
         self.own_tx_ids = frozenset(own_tx_ids)
+        #: RX messages whose frames take the one-pass path of :meth:`on_message`: classical
+        #: 11-bit data frames in the DBC, not also one of our own TX IDs
+        self._rx_plain = {i: s for i, s in self._rx.items()
+                          if not s.spec.is_extended and not s.spec.is_fd and i not in self.own_tx_ids}
         by_id = {sp.frame_id: sp for sp in codec.specs}
         self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
@@ -304,6 +330,8 @@ class RxSupervisor:
         self._echoes: dict[int, deque[tuple[float, bytes]]] = {
             i: deque(maxlen=capacity(i)) for i in self.own_tx_ids}
         self.diagnostic_ids = frozenset(diagnostic_ids)
+        #: IDs that are not simply unknown: consumed, sent by us, or diagnostic requests
+        self._known_ids = frozenset(self._rx) | self.own_tx_ids | self.diagnostic_ids
         self._diagnostic = 0
         self._e2e_errors = 0
         self._sequence_errors = 0
@@ -371,36 +399,34 @@ class RxSupervisor:
                 return FrameVerdict.DIAGNOSTIC
             self._unknown += 1
             return FrameVerdict.UNKNOWN_ID
-        verdict, values, good = self._check(rx, bytes(data), dlc)
-        rx.counts[verdict] = rx.counts.get(verdict, 0) + 1
-        if good:
-            rx.good_time_s = t_s
-        if verdict is FrameVerdict.OK:
-            rx.values = values
-            rx.rx_time_s = t_s
-        else:
-            rx.last_error = verdict
-            if verdict in (FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR):
-                self._e2e_errors += 1
-            else:
-                self._sequence_errors += 1
-        rx.frames_since_tick += 1
-        rx.last_frame_time_s = t_s
-        self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
-        return verdict
+        return self._receive(rx, bytes(data), dlc, t_s)
 
     def on_message(self, msg: object, t_s: float) -> FrameVerdict:
-        """Convenience wrapper for a ``can.Message``."""
-        return self.on_frame(
-            msg.arbitration_id,  # type: ignore[attr-defined]
-            msg.data,  # type: ignore[attr-defined]
-            t_s,
-            dlc=msg.dlc,  # type: ignore[attr-defined]
-            is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
-            is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
-            is_error=msg.is_error_frame,  # type: ignore[attr-defined]
-            is_fd=bool(getattr(msg, "is_fd", False)),
-        )
+        """:meth:`on_frame` for a ``can.Message``.
+
+        The common cases are routed here without :meth:`on_frame`'s format checks: a classical
+        11-bit data frame of one of our RX messages goes straight to the checks of that message
+        (what :meth:`on_frame` does for it after its routing), an ID that is neither consumed,
+        nor ours, nor diagnostic is UNKNOWN_ID; anything else goes through :meth:`on_frame`."""
+        frame_id = msg.arbitration_id  # type: ignore[attr-defined]
+        rx = self._rx_plain.get(frame_id)
+        if (rx is None or msg.is_error_frame or msg.is_remote_frame  # type: ignore[attr-defined]
+                or msg.is_extended_id or getattr(msg, "is_fd", False)):  # type: ignore[attr-defined]
+            if (rx is None and frame_id not in self._known_ids and not msg.is_error_frame  # type: ignore[attr-defined]
+                    and not msg.is_remote_frame):  # type: ignore[attr-defined]
+                self._unknown += 1  # an ID that is neither ours, nor consumed, nor diagnostic
+                return FrameVerdict.UNKNOWN_ID
+            return self.on_frame(
+                frame_id,
+                msg.data,  # type: ignore[attr-defined]
+                t_s,
+                dlc=msg.dlc,  # type: ignore[attr-defined]
+                is_extended=msg.is_extended_id,  # type: ignore[attr-defined]
+                is_remote=msg.is_remote_frame,  # type: ignore[attr-defined]
+                is_error=msg.is_error_frame,  # type: ignore[attr-defined]
+                is_fd=bool(getattr(msg, "is_fd", False)),
+            )
+        return self._receive(rx, bytes(msg.data), msg.dlc, t_s)  # type: ignore[attr-defined]
 
     def _format_of(self, frame_id: int, rx: MessageRxState | None) -> tuple[bool, bool]:
         """(is_extended, is_fd) of ``frame_id`` in the DBC (an own TX ID or an RX message)."""
@@ -409,36 +435,67 @@ class RxSupervisor:
         spec = self._own_specs.get(frame_id)
         return (spec.is_extended, spec.is_fd) if spec is not None else (False, False)
 
-    def _check(
-        self, rx: MessageRxState, data: bytes, dlc: int | None
-    ) -> tuple[FrameVerdict, dict[str, float] | None, bool]:
-        """(verdict, decoded values if OK, *good*: length, CRC and range passed, not REPEATED)."""
+    def _receive(self, rx: MessageRxState, data: bytes, dlc: int | None, t_s: float) -> FrameVerdict:
+        """One frame of RX message ``rx``: length, then the Profile 22 CRC, then the counter delta
+        against the last CRC-valid counter, then decode and the DBC range check (see the module
+        docstring); the verdict goes into the counts and the E2E state machine. Only an OK frame
+        publishes its values; *good* (length, CRC and range passed, counter moved) refreshes
+        ``good_time_s``."""
         spec = rx.spec
-        if len(data) != spec.length or (dlc is not None and dlc != spec.length):
-            return FrameVerdict.LENGTH_ERROR, None, False
-        if not self.codec.check_crc(spec, data):
-            return FrameVerdict.CRC_ERROR, None, False
-        sequence = FrameVerdict.OK
-        if spec.protected:
-            counter = data[1] & 0x0F
-            previous = rx.last_counter
-            rx.last_counter = counter
-            if previous is not None:
-                delta = (counter - previous) % COUNTER_MODULO
-                if delta == 0:
-                    return FrameVerdict.REPEATED, None, False
-                if delta > self.config.max_delta_counter:
-                    sequence = FrameVerdict.WRONG_SEQUENCE
-        try:
-            values = self.codec.decode_checked(spec.frame_id, data)
-        except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
-            values = None
-        if values is None:  # undecodable or a signal outside its DBC range
-            # the sequence verdict wins for the E2E_SM; either way not good
-            return (sequence if sequence is FrameVerdict.WRONG_SEQUENCE else FrameVerdict.RANGE_ERROR), None, False
-        if sequence is FrameVerdict.WRONG_SEQUENCE:
-            return FrameVerdict.WRONG_SEQUENCE, None, True
-        return FrameVerdict.OK, values, True
+        length = spec.length
+        good = False
+        values = None
+        if len(data) != length or (dlc is not None and dlc != length):
+            verdict = FrameVerdict.LENGTH_ERROR
+        elif spec.data_id_list is not None and not e2e_p02_check(data, spec.data_id_list, length=length):
+            verdict = FrameVerdict.CRC_ERROR  # (CanCodec.check_crc inlined)
+        else:
+            verdict = FrameVerdict.OK
+            if spec.data_id_list is not None:
+                counter = data[1] & 0x0F
+                previous = rx.last_counter
+                rx.last_counter = counter
+                if previous is not None:
+                    delta = (counter - previous) % COUNTER_MODULO
+                    if delta == 0:
+                        verdict = FrameVerdict.REPEATED
+                    elif delta > self.config.max_delta_counter:
+                        verdict = FrameVerdict.WRONG_SEQUENCE
+            if verdict is not FrameVerdict.REPEATED:
+                try:
+                    values = self.codec.decode_checked(spec.frame_id, data)
+                except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
+                    values = None
+                if values is None:
+                    if verdict is not FrameVerdict.WRONG_SEQUENCE:
+                        verdict = FrameVerdict.RANGE_ERROR
+                else:
+                    good = True
+        counts = rx.counts
+        counts[verdict] = counts.get(verdict, 0) + 1
+        if good:
+            rx.good_time_s = t_s
+        if verdict is FrameVerdict.OK:
+            rx.values = values
+            rx.rx_time_s = t_s
+        else:
+            rx.last_error = verdict
+            if verdict is FrameVerdict.CRC_ERROR or verdict is FrameVerdict.LENGTH_ERROR \
+                    or verdict is FrameVerdict.RANGE_ERROR:
+                self._e2e_errors += 1
+            else:
+                self._sequence_errors += 1
+        rx.frames_since_tick += 1
+        rx.last_frame_time_s = t_s
+        sm = rx.sm
+        if verdict is FrameVerdict.OK and sm.state is _VALID and sm._ok == sm._steady_ok:
+            # VALID with a window of OKs: one more OK leaves window, counts and state as they
+            # are (what check + _feed would do, without rotating identical entries)
+            rx.ever_valid = True
+            rx.last_valid_time_s = t_s
+        else:
+            self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
+        return verdict
 
     def _feed(self, rx: MessageRxState, status: E2EProfileStatus, t_s: float) -> None:
         before = rx.sm.state
@@ -491,6 +548,16 @@ class RxSupervisor:
             last_error=rx.last_error,
             good_time_s=rx.good_time_s,
         )
+
+    def rx_state(self, name: str) -> MessageRxState:
+        """The live supervision state of RX message ``name`` (read it, do not change it): what
+        :meth:`status` snapshots, without building the snapshot (for a per-cycle reader)."""
+        return self._by_name[name]
+
+    @property
+    def e2e_error_count(self) -> int:
+        """``counters().e2e_errors`` without building the counters."""
+        return self._e2e_errors
 
     def statuses(self) -> dict[str, MessageStatus]:
         return {name: self.status(name) for name in self._by_name}

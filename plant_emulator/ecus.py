@@ -20,12 +20,18 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from hevcan.supervision import MessageStatus
+from hevcan.fastinit import fast_init
+from hevcan.supervision import MessageRxState, MessageStatus
 
 from . import plantcan
 from .scenario import Scenario
 
 COMMAND_TIMEOUT_S = 0.100  # docs/DESIGN.md §4.2: fallback when valid commands stop for 100 ms
+
+#: What a command guard reads of a message's supervision: a snapshot (``MessageStatus``) or the
+#: supervisor's live state (``MessageRxState``, what the emulator passes every cycle): ``valid``,
+#: ``values`` and ``rx_time_s`` mean the same in both.
+CommandStatus = MessageStatus | MessageRxState
 
 
 class CommandGuard:
@@ -44,7 +50,7 @@ class CommandGuard:
         self.ever_valid = False
         self.losses = 0  # fallback entries after a valid command had been seen (the TCU was lost)
 
-    def update(self, status: MessageStatus, t_s: float) -> Mapping[str, float] | None:
+    def update(self, status: CommandStatus, t_s: float) -> Mapping[str, float] | None:
         """Values to apply now, or ``None`` (no valid command yet / fallback active)."""
         if status.valid:
             self.values = status.values
@@ -69,6 +75,7 @@ class CommandGuard:
         return self.last_valid_s + self.timeout_s - 1e-9
 
 
+@fast_init
 @dataclass(frozen=True)
 class HcuOutput:
     target_gear: int
@@ -141,11 +148,18 @@ class Mcu:
         self.command: plantcan.MotorTorqueCommand | None = None
         self.request_nm = 0.0
         self.intervention = False
+        self._parsed: tuple[Mapping[str, float], plantcan.MotorTorqueCommand] | None = None  # (values, command)
 
-    def update_command(self, status: MessageStatus, t_s: float) -> None:
+    def update_command(self, status: CommandStatus, t_s: float) -> None:
         """Re-evaluate the TCU command (on a new frame, a supervision tick or a timeout)."""
         values = self.guard.update(status, t_s)
-        self.command = plantcan.parse_tcu_motor_torque_req(values) if values is not None else None
+        if values is None:
+            self.command = None
+            return
+        parsed = self._parsed
+        if parsed is None or parsed[0] is not values:  # a newly received frame's values
+            parsed = self._parsed = (values, plantcan.parse_tcu_motor_torque_req(values))
+        self.command = parsed[1]
 
     def request(self, hcu: HcuOutput) -> float:
         cmd = self.command
@@ -157,7 +171,7 @@ class Mcu:
             self.request_nm = hcu.motor_split_nm
         return self.request_nm
 
-    def update(self, status: MessageStatus, hcu: HcuOutput, t_s: float) -> float:
+    def update(self, status: CommandStatus, hcu: HcuOutput, t_s: float) -> float:
         self.update_command(status, t_s)
         return self.request(hcu)
 
@@ -169,12 +183,16 @@ class Cas:
         self.guard = CommandGuard(plantcan.TCU_CLUTCH_CMD, start_s)
         self.initial_mm = initial_mm
         self.targets_mm = initial_mm
+        self._parsed: tuple[Mapping[str, float], tuple[float, float]] | None = None  # (values, targets)
 
-    def update(self, status: MessageStatus, t_s: float) -> tuple[float, float]:
+    def update(self, status: CommandStatus, t_s: float) -> tuple[float, float]:
         values = self.guard.update(status, t_s)
         if values is not None:
-            cmd = plantcan.parse_tcu_clutch_cmd(values)
-            self.targets_mm = (cmd.clutch1_position_mm, cmd.clutch2_position_mm)
+            parsed = self._parsed
+            if parsed is None or parsed[0] is not values:  # a newly received frame's values
+                cmd = plantcan.parse_tcu_clutch_cmd(values)
+                parsed = self._parsed = (values, (cmd.clutch1_position_mm, cmd.clutch2_position_mm))
+            self.targets_mm = parsed[1]
         elif self.guard.fallback:
             self.targets_mm = (0.0, 0.0)
         else:
@@ -190,12 +208,16 @@ class Tss:
         self.guard = CommandGuard(plantcan.TCU_GEAR_CMD, start_s)
         self.targets = initial_gears
         self._was_fallback = False
+        self._parsed: tuple[Mapping[str, float], plantcan.GearCommand] | None = None  # (values, command)
 
-    def update(self, status: MessageStatus, engaged: Callable[[], tuple[int, int]], t_s: float) -> tuple[int, int]:
+    def update(self, status: CommandStatus, engaged: Callable[[], tuple[int, int]], t_s: float) -> tuple[int, int]:
         """``engaged()`` gives the gears engaged now (read only when the fallback starts)."""
         values = self.guard.update(status, t_s)
         if values is not None:
-            cmd = plantcan.parse_tcu_gear_cmd(values)
+            parsed = self._parsed
+            if parsed is None or parsed[0] is not values:  # a newly received frame's values
+                parsed = self._parsed = (values, plantcan.parse_tcu_gear_cmd(values))
+            cmd = parsed[1]
             if cmd.shaft1_gear == plantcan.GEAR_TARGET_HOLD or cmd.shaft2_gear == plantcan.GEAR_TARGET_HOLD:
                 now = engaged()  # HOLD: no request, keep the present engagement of that shaft
                 self.targets = (now[0] if cmd.shaft1_gear == plantcan.GEAR_TARGET_HOLD else cmd.shaft1_gear,

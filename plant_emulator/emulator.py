@@ -35,6 +35,7 @@ from typing import Any
 import can
 
 from hevcan.codec import CanCodec, E2ETransmitter
+from hevcan.fastinit import fast_init
 from hevcan.supervision import FrameVerdict, RxSupervisor
 
 from . import plantcan
@@ -47,6 +48,7 @@ SUPERVISION_CYCLE_MS = 10
 _NAN = math.nan
 
 
+@fast_init
 @dataclass(frozen=True)
 class ReceivedCommands:
     """The TCU frames as last received with a correct E2E check (SI units; NaN / None if never)."""
@@ -117,6 +119,7 @@ class Emulator:
         self.cas = Cas((truth0.clutch1_position_mm, truth0.clutch2_position_mm))
         self.tss = Tss((truth0.shaft1_gear, truth0.shaft2_gear))
         self.faults = FaultSchedule(scenario.faults, self.codec)
+        self._has_faults = bool(self.faults)  # the schedule's kinds are fixed when it is built
 
         builders: dict[str, Callable[[], dict[str, float]]] = {
             plantcan.HCU_REQUEST: self.hcu.frame_values,
@@ -176,7 +179,7 @@ class Emulator:
             self._cmd_dirty = True
         elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
               and self.safe_state_seen_s is None and not self.holding):
-            values = self.rx.status(plantcan.TCU_STATUS).values
+            values = self.rx.rx_state(plantcan.TCU_STATUS).values
             if values is not None and plantcan.parse_tcu_status(values, self._phase_names).shift_phase == "SAFE_STATE":
                 self.safe_state_seen_s = t_s - self.scenario_start_s
         c = self._counters
@@ -216,23 +219,27 @@ class Emulator:
         c1, c2 = self.cas.targets_mm
         g1, g2 = self.tss.targets
         faults = self.faults
-        if faults:
+        has_faults = self._has_faults
+        if has_faults:
             faults.update_plant(self.plant, ts)
         u = self.inputs
-        if u is None or (u.engine_torque_request_nm, u.motor_torque_request_nm, u.clutch1_position_cmd_mm,
-                         u.clutch2_position_cmd_mm, u.shaft1_gear_target, u.shaft2_gear_target) != (
-                engine, motor, c1, c2, g1, g2):
+        if u is None or u.engine_torque_request_nm != engine or u.motor_torque_request_nm != motor \
+                or u.clutch1_position_cmd_mm != c1 or u.clutch2_position_cmd_mm != c2 \
+                or u.shaft1_gear_target != g1 or u.shaft2_gear_target != g2:
             self.inputs = u = PlantInputs(engine, motor, c1, c2, g1, g2)
         self.plant.step(ts, u)
         self.steps += 1
         self._sensor_cache = None
 
+        due = self._due[k % self._period]
+        if not due and not has_faults:  # (a bus fault may send frames in any millisecond)
+            return []
         tx = self.tx
         saturate = self._saturate
         out: list[can.Message] = []
-        if faults:
+        if has_faults:
             pending: list[TxFrame] = []
-            for name, spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+            for name, spec, cycle_ms, delay_ms, build in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
                 values = saturate(name, build())
@@ -243,7 +250,7 @@ class Emulator:
                 out.append(fr.msg)
             self._counters.fault_frames = dict(faults.applied)
         else:
-            for name, _spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+            for name, _spec, cycle_ms, delay_ms, build in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
                 out.append(tx.frame(name, saturate(name, build()), t_s))
@@ -289,9 +296,10 @@ class Emulator:
 
     def _update_commands(self, t_s: float) -> None:
         rx = self.rx
-        st_m = rx.status(plantcan.TCU_MOTOR_TORQUE_REQ)
-        st_c = rx.status(plantcan.TCU_CLUTCH_CMD)
-        st_g = rx.status(plantcan.TCU_GEAR_CMD)
+        # the live supervision state, read now (the guards read valid / values / rx_time_s)
+        st_m = rx.rx_state(plantcan.TCU_MOTOR_TORQUE_REQ)
+        st_c = rx.rx_state(plantcan.TCU_CLUTCH_CMD)
+        st_g = rx.rx_state(plantcan.TCU_GEAR_CMD)
         self.mcu.update_command(st_m, t_s)
         self.cas.update(st_c, t_s)
         self.tss.update(st_g, self._engaged_gears, t_s)
@@ -331,35 +339,35 @@ class Emulator:
         return cmd
 
     def _parse_commands(self) -> ReceivedCommands:
-        st = self.rx.statuses()
-        kw: dict[str, Any] = {}
-        v = st[plantcan.TCU_MOTOR_TORQUE_REQ].values
+        st = self.rx.rx_state  # only the published values are read: no snapshot needed
+        motor, active = _NAN, False
+        c1 = c2 = _NAN
+        g1 = g2 = cur = tgt = None
+        phase = "NONE"
+        slip_est = slip_ref = t_est = t_ref = _NAN
+        v = st(plantcan.TCU_MOTOR_TORQUE_REQ).values
         if v is not None:
             m = plantcan.parse_tcu_motor_torque_req(v)
-            kw.update(motor_torque_cmd_nm=m.motor_torque_nm, torque_intervention_active=m.intervention_active)
-        v = st[plantcan.TCU_CLUTCH_CMD].values
+            motor, active = m.motor_torque_nm, m.intervention_active
+        v = st(plantcan.TCU_CLUTCH_CMD).values
         if v is not None:
             c = plantcan.parse_tcu_clutch_cmd(v)
-            kw.update(clutch1_position_cmd_mm=c.clutch1_position_mm, clutch2_position_cmd_mm=c.clutch2_position_mm)
-        v = st[plantcan.TCU_GEAR_CMD].values
+            c1, c2 = c.clutch1_position_mm, c.clutch2_position_mm
+        v = st(plantcan.TCU_GEAR_CMD).values
         if v is not None:
             g = plantcan.parse_tcu_gear_cmd(v)
-            kw.update(shaft1_gear_target=None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear,
-                      shaft2_gear_target=None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear)
-        v = st[plantcan.TCU_STATUS].values
+            g1 = None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear
+            g2 = None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear
+        v = st(plantcan.TCU_STATUS).values
         if v is not None:
             s = plantcan.parse_tcu_status(v, self._phase_names)
-            kw.update(shift_phase=s.shift_phase, current_gear=s.current_gear, target_gear=s.target_gear)
-        v = st[plantcan.TCU_CONTROL_DEBUG].values
+            phase, cur, tgt = s.shift_phase, s.current_gear, s.target_gear
+        v = st(plantcan.TCU_CONTROL_DEBUG).values
         if v is not None:
             d = plantcan.parse_tcu_control_debug(v)
-            kw.update(
-                slip_speed_estimate_rad_s=d.slip_speed_estimate_rad_s,
-                slip_ref_rad_s=d.slip_speed_reference_rad_s,
-                output_torque_est_nm=d.output_torque_estimate_nm,
-                output_torque_ref_nm=d.output_torque_reference_nm,
-            )
-        return ReceivedCommands(**kw)
+            slip_est, slip_ref = d.slip_speed_estimate_rad_s, d.slip_speed_reference_rad_s
+            t_est, t_ref = d.output_torque_estimate_nm, d.output_torque_reference_nm
+        return ReceivedCommands(motor, active, c1, c2, g1, g2, phase, cur, tgt, slip_est, slip_ref, t_est, t_ref)
 
     @property
     def fallbacks_active(self) -> dict[str, bool]:
