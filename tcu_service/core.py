@@ -44,6 +44,7 @@ from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.control.designfile import load_designs
 from tcu_service.control.inertia import InertiaPhaseControl
+from tcu_service.control.inputside import InputSideClutchTorque
 from tcu_service.control.observer import OutputTorqueObserver
 from tcu_service.reactions import ReactionLadder, Reactions
 from tcu_service.sequencer import SequencerTiming, ShiftPlan, ShiftSequencer
@@ -81,6 +82,12 @@ class CoreConfig:
     inertia_actuator_preview: bool = True
     inertia_fall_fraction: float = 0.35
     inertia_end_slip_rate_rad_s2: float = 25.0
+    # the last part of the slip is run down at that terminal rate (InertiaReference.tail_slip_rad_s)
+    inertia_tail_slip_rad_s: float = 1.0
+    # In the landing the torque channel is fed back on the output torque the input side implies
+    # (engine + motor torque less the slip's inertia torque), blended in as the slip deceleration
+    # falls below this (InertiaPhaseControl.landing_torque_measurement); 0 = the observer only
+    inertia_input_side_landing_rad_s2: float = 60.0
     # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 3 rpm,
     # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below
     inertia_stick_slip_rad_s: float | None = 0.3
@@ -125,6 +132,12 @@ class CoreConfig:
     # the blend; the motor returns it in one step at the stick instead (no output-torque step: it
     # replaces the vanished inertia torque).
     lockup_inertia_step: bool = True
+    # ... measured instead: at the stick the input torque returns to the input-side clutch torque
+    # Q = T_in − J_in ω̇_s of the last slipping sample (tcu_service.control.inputside), whatever the
+    # slip rate was. The nominal J_in·d_end left the input torque 10–20 N·m short at the stick when
+    # the slip landed faster than the reference (true μ or J_in off the calibration): a dip of
+    # 10–20 % of a light-load output torque.
+    lockup_inertia_measured: bool = True
     active_damping_ratio: float = 0.6
     active_damping_fade_s: float = 0.10  # gain faded out (cosine) over the last part of LOCKUP
     active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
@@ -191,6 +204,7 @@ class TcuController:
         self._lockup_from_mm = 0.0
         self._lockup_from_clutch_nm = 0.0
         self._lockup_inertia_nm = 0.0
+        self._lockup_q: InputSideClutchTorque | None = None  # input-side clutch torque in the soft close
         self._lockup_soft_end_s: float | None = None  # elapsed LOCKUP time when the soft close ended
         self._slip_ref = 0.0
         self._torque_ref = 0.0
@@ -228,6 +242,25 @@ class TcuController:
         # the on-coming clutch never carries more than is put in: T_c,on > T_in would already pull
         # the engine down (start the speed change) against the still-stuck off-going clutch
         return t_in, ratio * min(t_on_end, t_in)
+
+    def _lockup_return_torque(self, inputs: TcuInputs, clock: float, slip_rad_s: float, stuck: bool) -> None:
+        """Input torque the blend of LOCKUP starts from once the clutch is measured stuck.
+
+        With ``lockup_inertia_measured`` this is the input-side clutch torque ``Q`` of the last
+        sample in which the clutch still slipped (:mod:`tcu_service.control.inputside`): the
+        input torque that keeps the clutch torque, hence the output torque, continuous through
+        the stick whatever the slip rate was. Otherwise the commanded input torque plus the
+        inertia torque of the reference's terminal slip rate (``lockup_inertia_step``)."""
+        q = self._lockup_q
+        measured = inputs.engine_validity.valid and inputs.motor_validity.valid
+        if q is not None and measured and not stuck:
+            q.update(clock, slip_rad_s, inputs.input_torque_nm)
+            return
+        if stuck and q is not None and q.value_nm is not None:
+            self._lockup_from_torque = q.value_nm
+        else:
+            self._lockup_from_torque += self._lockup_inertia_nm
+        self._lockup_q = None
 
     def active_damping_gain(self, gear: int) -> float:
         """Motor damping gain ``K`` (N·m per rad/s of ``ω_o − ω_w``) in ``gear`` (calibration only).
@@ -487,7 +520,9 @@ class TcuController:
                                            actuator_preview=self.config.inertia_actuator_preview,
                                            fall_fraction=self.config.inertia_fall_fraction,
                                            end_slip_rate_rad_s2=self.config.inertia_end_slip_rate_rad_s2,
-                                           stick_slip_rad_s=self.config.inertia_stick_slip_rad_s)
+                                           stick_slip_rad_s=self.config.inertia_stick_slip_rad_s,
+                                           input_side_landing_rad_s2=self.config.inertia_input_side_landing_rad_s2,
+                                           tail_slip_rad_s=self.config.inertia_tail_slip_rad_s)
 
         plan = seq.plan
         assert plan is not None
@@ -558,9 +593,10 @@ class TcuController:
         if seq.phase is ShiftPhase.INERTIA_PHASE:
             assert self.ipc is not None
             limit = self._motor_limit(inputs)
+            measured_in = inputs.input_torque_nm if (inputs.engine_validity.valid and inputs.motor_validity.valid) else None
             cmd = self.ipc.step(clock, self._slip(inputs, plan.to_gear), self._torque_est,
                                 inputs.engine_torque_nm + limit, inputs.engine_torque_nm - limit,
-                                self.clutch_map.capacity_nm)
+                                self.clutch_map.capacity_nm, input_torque_meas_nm=measured_in)
             self._slip_ref = cmd.slip_ref_rad_s
             self._torque_ref = cmd.output_torque_ref_nm
             clutch = {plan.on_shaft: cmd.oncoming_clutch_torque_nm, plan.off_shaft: 0.0}
@@ -582,11 +618,13 @@ class TcuController:
             # terminal rate): it vanishes the instant the clutch sticks, see lockup_inertia_step
             rate = self.ipc.reference.sample(clock - self.ipc.t0).slip_rate_rad_s2 if self.ipc.reference else 0.0
             self._lockup_inertia_nm = max(0.0, -self.cal.input_inertia_kg_m2 * rate) if self.config.lockup_inertia_step else 0.0
+            # the input-side clutch torque Q goes on being measured through the soft close
+            self._lockup_q = self.ipc.input_side if self.config.lockup_inertia_measured else None
             self._lockup_from_mm = positions[plan.on_shaft]
             self._lockup_from_clutch_nm = cmd.oncoming_clutch_torque_nm
             self._lockup_soft_end_s = None if self.config.lockup_soft_rate_nm_s > 0.0 else 0.0
             if self._lockup_soft_end_s is not None:
-                self._lockup_from_torque += self._lockup_inertia_nm
+                self._lockup_return_torque(inputs, clock, self._slip(inputs, plan.to_gear), stuck=True)
             self.ipc = None
             seq.lockup(clock)
 
@@ -598,13 +636,15 @@ class TcuController:
         c = self.config
         if self._lockup_soft_end_s is None:
             soft_nm = self._lockup_from_clutch_nm + c.lockup_soft_rate_nm_s * e
-            if (abs(self._slip(inputs, plan.to_gear)) <= c.lockup_soft_slip_rad_s
+            slip_now = self._slip(inputs, plan.to_gear)
+            if (abs(slip_now) <= c.lockup_soft_slip_rad_s
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
                 self._lockup_soft_end_s = e
                 self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
-                self._lockup_from_torque += self._lockup_inertia_nm
+                self._lockup_return_torque(inputs, clock, slip_now, stuck=True)
             else:
                 on_mm = self._position(soft_nm)
+                self._lockup_return_torque(inputs, clock, slip_now, stuck=False)
         if self._lockup_soft_end_s is not None:
             e_c = e - self._lockup_soft_end_s
             a = min(1.0, e_c / timing.lockup_clamp_s) if timing.lockup_clamp_s > 0 else 1.0

@@ -34,6 +34,7 @@ from tcu_service.calibration import Calibration
 from tcu_service.control.designfile import GearPairDesign, load_design
 from tcu_service.control.driveline import DrivelineParams, validate_gear_pair
 from tcu_service.control.feedforward import FeedForward
+from tcu_service.control.inputside import InputSideClutchTorque
 from tcu_service.control.pd import DecentralisedPD, PDGains
 from tcu_service.control.reference import InertiaReference
 from tcu_service.control.runtime import DiscreteController
@@ -128,6 +129,11 @@ class InertiaPhaseControl:
     design : GearPairDesign, optional
         The gear pair's design (default: :func:`load_design` of the shipped design file, checked
         against ``cal``; :class:`DesignFileError` if it is missing or stale).
+    tail_slip_rad_s : float
+        Constant-rate tail of the smooth landing (:class:`InertiaReference`).
+    input_side_landing_rad_s2 : float
+        ``d₀`` of the input-side torque measurement of the landing (:meth:`landing_torque_measurement`);
+        0 = off (the torque channel always measures the observer's estimate).
     """
 
     def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
@@ -139,7 +145,8 @@ class InertiaPhaseControl:
                  landing_fraction: float = 0.1, profile: str = "soft_landing",
                  actuator_preview: bool = False, fall_fraction: float = 0.35,
                  end_slip_rate_rad_s2: float = 25.0, stick_slip_rad_s: float | None = None,
-                 landing_grace_s: float = 0.08, design: GearPairDesign | None = None) -> None:
+                 landing_grace_s: float = 0.08, design: GearPairDesign | None = None,
+                 input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -162,6 +169,8 @@ class InertiaPhaseControl:
         self.landing_accept_factor = 3.0
         self.stick_slip_rad_s = None if stick_slip_rad_s is None else float(stick_slip_rad_s)
         self.landing_grace_s = float(landing_grace_s)
+        self.input_side_landing_rad_s2 = float(input_side_landing_rad_s2)
+        self.tail_slip_rad_s = float(tail_slip_rad_s)
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
         self.ff_preview_motor_s = self.ff_preview_s + extra[0]
@@ -187,6 +196,9 @@ class InertiaPhaseControl:
         self._slip_prev = 0.0
         self._t_prev = 0.0
         self._slip_rate = 0.0
+        self.input_side = InputSideClutchTorque(self.params.j_in)
+        self._torque_input_side = math.nan
+        self._input_side_weight = 0.0
         self._lower = np.zeros(2)
         self._upper = np.zeros(2)
         self._done = False
@@ -234,7 +246,8 @@ class InertiaPhaseControl:
                                           torque_duration_s=self.torque_duration_s,
                                           landing_fraction=self.landing_fraction,
                                           profile=self.profile, fall_fraction=self.fall_fraction,
-                                          end_slip_rate_rad_s2=self.end_slip_rate_rad_s2)
+                                          end_slip_rate_rad_s2=self.end_slip_rate_rad_s2,
+                                          tail_slip_rad_s=self.tail_slip_rad_s)
         r = self.reference.sample(0.0)
         uff = self._feedforward(0.0)
         e0 = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_nm])
@@ -242,6 +255,9 @@ class InertiaPhaseControl:
         self._slip_prev = float(slip_rad_s)
         self._t_prev = float(t_s)
         self._slip_rate = 0.0
+        self.input_side.reset()
+        self._torque_input_side = math.nan
+        self._input_side_weight = 0.0
         self._done = False
 
     def _step_until_stuck(self, u: np.ndarray, r, uff: np.ndarray, tau: float, slip: float) -> InertiaCommand:
@@ -274,9 +290,51 @@ class InertiaPhaseControl:
         t_c = self.ff.torques(self.reference.sample(tau_s + self.ff_preview_clutch_s), self.road_load_nm)[1]
         return np.array([t_in, t_c])
 
+    def landing_torque_measurement(self, tau_s: float, ref, slip_rad_s: float, observer_nm: float,
+                                   input_torque_meas_nm: float | None) -> float:
+        """Output torque the torque channel is fed back on: the observer, blended in the landing
+        with the output torque the *input side* implies.
+
+        Why. What the driveline carries after lock-up is set by the input torque alone (the
+        clutch is then a rigid joint): ``T_o,post = T_L + J_v (i_on T_d − T_L)/J_tot``. It equals
+        the output torque just before the clutch sticks — no lock-up shock — when the clutch is
+        already carrying ``Q = T_in − J_in ω̇_s = T_d``: the input torque less the inertia
+        torque of the slip deceleration, which vanishes at the stick. The observer cannot see
+        that with the clutch map and the vehicle model (a true μ or vehicle mass off the
+        calibration biases it by up to ±15 % in the landing: ``T̂_o`` follows
+        ``J_v,cal ω̇_w + T_L`` in steady state), but the input side can, from the engine and
+        motor torques and the measured slip rate, with one uncertain parameter ``J_in`` that
+        multiplies only ``ω̇_s`` — small in the landing, large (±25 % of 400 rad/s²) mid-phase.
+
+        So ``y₂ = (1 − w) T̂_o + w T̂_o,Q`` with ``T̂_o,Q = T_L + J_v (i_on Q − T_L)/J_tot`` (the
+        same rigid model as the reference's end value, so the torque loop drives ``Q → T_d``
+        whatever ``J_v``, ``T_L`` and μ are) and the weight ``w = 1/(1 + (ω̇_s,ref/d₀)²)``
+        from the start of the landing (the reference's deceleration fall) on, 0 before it.
+        ``Q`` is :class:`tcu_service.control.inputside.InputSideClutchTorque`. Returns the observer estimate when ``input_torque_meas_nm`` is
+        None or ``d₀ = 0``.
+        """
+        d0 = self.input_side_landing_rad_s2
+        if input_torque_meas_nm is None or not d0 > 0.0 or self.reference is None:
+            self._input_side_weight = 0.0
+            return observer_nm
+        q = self.input_side.update(self.t0 + tau_s, slip_rad_s, input_torque_meas_nm)
+        start = self.reference.landing_start_s
+        if q is None or start is None or tau_s < start:
+            self._input_side_weight = 0.0
+            return observer_nm
+        self._torque_input_side = self.params.post_lock_output_torque_nm(q, self.road_load_nm)
+        w = 1.0 / (1.0 + (ref.slip_rate_rad_s2 / d0) ** 2)
+        self._input_side_weight = w
+        return (1.0 - w) * observer_nm + w * self._torque_input_side
+
+    @property
+    def slip_rate_rad_s2(self) -> float:
+        """Measured slip rate (filtered backward difference, rad/s²) of the last step."""
+        return self._slip_rate
+
     def step(self, t_s: float, slip_rad_s: float, output_torque_est_nm: float,
              input_torque_max_nm: float, input_torque_min_nm: float,
-             clutch_capacity_nm: float) -> InertiaCommand:
+             clutch_capacity_nm: float, input_torque_meas_nm: float | None = None) -> InertiaCommand:
         """One control sample.
 
         Parameters
@@ -291,6 +349,9 @@ class InertiaPhaseControl:
             Achievable input-torque range this sample (N·m), e.g. ``T_e ± motor limit``.
         clutch_capacity_nm : float
             Clutch torque upper limit (N·m).
+        input_torque_meas_nm : float, optional
+            Measured input torque ``T_e + T_m`` (engine and motor actual torques, N·m) for the
+            input-side torque measurement of the landing (:meth:`landing_torque_measurement`).
 
         Returns
         -------
@@ -302,18 +363,19 @@ class InertiaPhaseControl:
         r = self.reference.sample(tau)
         # feed-forward previews the reference by the transport delay + half a hold interval
         uff = self._feedforward(tau)
-        e = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_est_nm])
-        self._lower[0] = input_torque_min_nm
-        self._lower[1] = 0.0
-        self._upper[0] = input_torque_max_nm
-        self._upper[1] = max(0.0, clutch_capacity_nm)
-        u = self.fb.step(e, self._lower, self._upper, uff)
         dt = t_s - self._t_prev
         if dt > 0:
             raw = (slip_rad_s - self._slip_prev) / dt
             self._slip_rate = 0.5 * self._slip_rate + 0.5 * raw if tau > dt else raw
         self._slip_prev = float(slip_rad_s)
         self._t_prev = float(t_s)
+        torque_meas = self.landing_torque_measurement(tau, r, slip_rad_s, output_torque_est_nm, input_torque_meas_nm)
+        e = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - torque_meas])
+        self._lower[0] = input_torque_min_nm
+        self._lower[1] = 0.0
+        self._upper[0] = input_torque_max_nm
+        self._upper[1] = max(0.0, clutch_capacity_nm)
+        u = self.fb.step(e, self._lower, self._upper, uff)
         if self.stick_slip_rad_s is not None:
             return self._step_until_stuck(u, r, uff, tau, slip_rad_s)
         locked = slip_rad_s < self.lockup_slip_rad_s and (

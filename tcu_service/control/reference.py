@@ -125,13 +125,15 @@ class _SmoothLanding:
 
 
 def _solve_smooth_landing(s0: float, duration_s: float, eps: float, rise: float, fall: float,
-                          end_rate: float) -> _SmoothLanding | None:
-    """Closed-form smooth landing; None when it does not exist (hold < 0 or ``a ≤ d_end``)."""
+                          end_rate: float, tail: float = 0.0) -> _SmoothLanding | None:
+    """Closed-form smooth landing; None when it does not exist (hold < 0 or ``a ≤ d_end``).
+    ``tail``: the fall ends at ``ε + tail`` and the last ``tail`` of slip is run down at ``d_end``."""
     t1, t2 = rise * duration_s, fall * duration_s
-    hold = duration_s - t1 - t2
+    t_tail = tail / end_rate if tail > 0.0 and end_rate > 0.0 else 0.0
+    hold = duration_s - t1 - t2 - t_tail
     if hold < 0.0:
         return None
-    a = (s0 - eps - end_rate * t2 / 2.0) / (t1 / 2.0 + hold + t2 / 2.0)
+    a = (s0 - eps - tail - end_rate * t2 / 2.0) / (t1 / 2.0 + hold + t2 / 2.0)
     if not a > end_rate:
         return None
     return _SmoothLanding(a, t1, hold, t2, end_rate)
@@ -189,6 +191,12 @@ class InertiaReference:
         ``τ₂/T``: the smooth landing's deceleration fall.
     end_slip_rate_rad_s2 : float
         ``d_end``: slip rate of the smooth landing at ``T`` (rad/s², magnitude).
+    tail_slip_rad_s : float
+        ``h``: the smooth landing's deceleration reaches ``d_end`` already at ``ε + h`` and the
+        slip runs the last ``h`` down at that rate (``h/d_end`` seconds before ``T``). A slip
+        that leads its reference by up to ``h`` then still meets ``ε`` at ``d_end``; without the
+        tail (``h = 0``) the reference's own rate is ≈ 50 / 110 rad/s² 20 / 40 ms before ``T``,
+        and a slip 20–40 ms ahead (true ``J_in`` or μ off the calibration) locked at that rate.
     """
 
     initial_slip_rad_s: float
@@ -205,6 +213,7 @@ class InertiaReference:
     torque_duration_s: float | None = None
     fall_fraction: float = 0.35
     end_slip_rate_rad_s2: float = 25.0
+    tail_slip_rad_s: float = 0.0
     _landing: _SoftLanding | _SmoothLanding | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -223,7 +232,11 @@ class InertiaReference:
                                           self.rise_fraction, self.landing_fraction, self.landing_offset_rad_s)
         elif self.profile == "smooth_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
             landing = _solve_smooth_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
-                                            self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2)
+                                            self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2,
+                                            self.tail_slip_rad_s)
+            if landing is None and self.tail_slip_rad_s > 0.0:  # too little slip or time for a tail
+                landing = _solve_smooth_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
+                                                self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2)
         object.__setattr__(self, "_landing", landing)
 
     @property
@@ -281,3 +294,15 @@ class InertiaReference:
         if self._landing is not None:
             return self._landing.a
         return 1.5 * self.initial_slip_rad_s / self.duration_s
+
+    @property
+    def landing_start_s(self) -> float | None:
+        """Time (s since the phase start) at which the slip deceleration starts to fall towards
+        its end value: ``τ₁ + τ_B`` of the smooth and soft landings, ``T/2`` of the smoothstep
+        (where its deceleration peaks); None without a slip to land."""
+        land = self._landing
+        if land is not None:
+            return land.tau_rise_s + land.tau_hold_s
+        if self.initial_slip_rad_s > self.lockup_slip_rad_s:
+            return 0.5 * self.duration_s
+        return None
