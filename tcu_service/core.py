@@ -84,6 +84,9 @@ class CoreConfig:
     inertia_end_slip_rate_rad_s2: float = 25.0
     # the last part of the slip is run down at that terminal rate (InertiaReference.tail_slip_rad_s)
     inertia_tail_slip_rad_s: float = 1.0
+    # J_in estimated from the measured input side before the landing and used in it
+    # (InertiaPhaseControl._landing_inertia_correction)
+    inertia_estimate: bool = True
     # In the landing the torque channel is fed back on the output torque the input side implies
     # (engine + motor torque less the slip's inertia torque), blended in as the slip deceleration
     # falls below this (InertiaPhaseControl.landing_torque_measurement); 0 = the observer only
@@ -522,7 +525,8 @@ class TcuController:
                                            end_slip_rate_rad_s2=self.config.inertia_end_slip_rate_rad_s2,
                                            stick_slip_rad_s=self.config.inertia_stick_slip_rad_s,
                                            input_side_landing_rad_s2=self.config.inertia_input_side_landing_rad_s2,
-                                           tail_slip_rad_s=self.config.inertia_tail_slip_rad_s)
+                                           tail_slip_rad_s=self.config.inertia_tail_slip_rad_s,
+                                           inertia_estimate=self.config.inertia_estimate)
 
         plan = seq.plan
         assert plan is not None
@@ -596,7 +600,10 @@ class TcuController:
             measured_in = inputs.input_torque_nm if (inputs.engine_validity.valid and inputs.motor_validity.valid) else None
             cmd = self.ipc.step(clock, self._slip(inputs, plan.to_gear), self._torque_est,
                                 inputs.engine_torque_nm + limit, inputs.engine_torque_nm - limit,
-                                self.clutch_map.capacity_nm, input_torque_meas_nm=measured_in)
+                                self.clutch_map.capacity_nm, input_torque_meas_nm=measured_in,
+                                input_speed_rad_s=inputs.input_speed_rad_s,
+                                clutch_map_torque_nm=(self._clutch_torque(inputs, 1) + self._clutch_torque(inputs, 2))
+                                if inputs.clutch_validity.valid else None)
             self._slip_ref = cmd.slip_ref_rad_s
             self._torque_ref = cmd.output_torque_ref_nm
             clutch = {plan.on_shaft: cmd.oncoming_clutch_torque_nm, plan.off_shaft: 0.0}

@@ -34,7 +34,7 @@ from tcu_service.calibration import Calibration
 from tcu_service.control.designfile import GearPairDesign, load_design
 from tcu_service.control.driveline import DrivelineParams, validate_gear_pair
 from tcu_service.control.feedforward import FeedForward
-from tcu_service.control.inputside import InputSideClutchTorque
+from tcu_service.control.inputside import InputInertiaEstimator, InputSideClutchTorque
 from tcu_service.control.pd import DecentralisedPD, PDGains
 from tcu_service.control.reference import InertiaReference
 from tcu_service.control.runtime import DiscreteController
@@ -129,6 +129,9 @@ class InertiaPhaseControl:
     design : GearPairDesign, optional
         The gear pair's design (default: :func:`load_design` of the shipped design file, checked
         against ``cal``; :class:`DesignFileError` if it is missing or stale).
+    inertia_estimate : bool
+        Estimate ``J_in`` from the measured input side before the landing and use it there
+        (:meth:`_landing_inertia_correction`).
     tail_slip_rad_s : float
         Constant-rate tail of the smooth landing (:class:`InertiaReference`).
     input_side_landing_rad_s2 : float
@@ -146,7 +149,8 @@ class InertiaPhaseControl:
                  actuator_preview: bool = False, fall_fraction: float = 0.35,
                  end_slip_rate_rad_s2: float = 25.0, stick_slip_rad_s: float | None = None,
                  landing_grace_s: float = 0.08, design: GearPairDesign | None = None,
-                 input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0) -> None:
+                 input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0,
+                 inertia_estimate: bool = False) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -171,6 +175,7 @@ class InertiaPhaseControl:
         self.landing_grace_s = float(landing_grace_s)
         self.input_side_landing_rad_s2 = float(input_side_landing_rad_s2)
         self.tail_slip_rad_s = float(tail_slip_rad_s)
+        self.inertia_estimate = bool(inertia_estimate)
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
         self.ff_preview_motor_s = self.ff_preview_s + extra[0]
@@ -197,6 +202,8 @@ class InertiaPhaseControl:
         self._t_prev = 0.0
         self._slip_rate = 0.0
         self.input_side = InputSideClutchTorque(self.params.j_in)
+        self.inertia_estimator = InputInertiaEstimator(self.params.j_in)
+        self._landing_inertia: tuple[float, float] | None = None  # (Ĵ_in, x at the landing start)
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._lower = np.zeros(2)
@@ -255,7 +262,9 @@ class InertiaPhaseControl:
         self._slip_prev = float(slip_rad_s)
         self._t_prev = float(t_s)
         self._slip_rate = 0.0
-        self.input_side.reset()
+        self.input_side = InputSideClutchTorque(self.params.j_in)
+        self.inertia_estimator = InputInertiaEstimator(self.params.j_in)
+        self._landing_inertia = None
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._done = False
@@ -327,6 +336,43 @@ class InertiaPhaseControl:
         self._input_side_weight = w
         return (1.0 - w) * observer_nm + w * self._torque_input_side
 
+    def _landing_inertia_correction(self, t_s: float, tau_s: float, uff: np.ndarray, input_speed_rad_s: float | None,
+                                    input_torque_nm: float | None, clutch_map_nm: float | None) -> None:
+        """Estimate ``J_in`` before the landing; in the landing correct the feed-forward's inertia
+        torque by ``(Ĵ_in − J_in,cal)·(ω̇_s,ref(τ) − ω̇_s,ref(τ_C))`` and measure ``Q`` with ``Ĵ_in``.
+
+        Why. With a true ``J_in`` off the calibration (±25 %) the feed-forward's inertia torque
+        ``J_in ω̇_s,ref`` is off by 20–30 N·m through the hold, which the slip loop's integral
+        supplies. In the landing that need falls with the deceleration within ≈ 140 ms, faster
+        than the loop (τ ≈ 0.1 s) unwinds, so a heavy input side was still pulled down hard at
+        lock-up (120–190 rad/s²), landed early, and the input side's ``Q`` was off by
+        ``δJ ω̇_s`` too. The correction is zero at the landing start ``τ_C`` (bumpless: the
+        integrator holds the inertia error then) and takes it back as the deceleration falls.
+        ``Ĵ_in`` is :class:`tcu_service.control.inputside.InputInertiaEstimator` over the rise
+        and the hold (measured quantities only); ``uff`` is modified in place.
+        """
+        ref = self.reference
+        assert ref is not None
+        start = ref.landing_start_s
+        if start is None:
+            return
+        if tau_s < start:
+            if input_speed_rad_s is not None and input_torque_nm is not None and clutch_map_nm is not None:
+                self.inertia_estimator.update(t_s, input_speed_rad_s, input_torque_nm, clutch_map_nm)
+            return
+        x = ref.sample(tau_s + self.ff_preview_motor_s).slip_rate_rad_s2
+        if self._landing_inertia is None:
+            j_hat = self.inertia_estimator.estimate_kg_m2
+            self._landing_inertia = (j_hat, x)
+            self.input_side.j_in = j_hat
+        j_hat, x0 = self._landing_inertia
+        uff[0] += (j_hat - self.params.j_in) * (x - x0)
+
+    @property
+    def landing_inertia_kg_m2(self) -> float | None:
+        """``Ĵ_in`` used in the landing (None before the landing or without the estimate)."""
+        return None if self._landing_inertia is None else self._landing_inertia[0]
+
     @property
     def slip_rate_rad_s2(self) -> float:
         """Measured slip rate (filtered backward difference, rad/s²) of the last step."""
@@ -334,7 +380,8 @@ class InertiaPhaseControl:
 
     def step(self, t_s: float, slip_rad_s: float, output_torque_est_nm: float,
              input_torque_max_nm: float, input_torque_min_nm: float,
-             clutch_capacity_nm: float, input_torque_meas_nm: float | None = None) -> InertiaCommand:
+             clutch_capacity_nm: float, input_torque_meas_nm: float | None = None,
+             input_speed_rad_s: float | None = None, clutch_map_torque_nm: float | None = None) -> InertiaCommand:
         """One control sample.
 
         Parameters
@@ -352,6 +399,9 @@ class InertiaPhaseControl:
         input_torque_meas_nm : float, optional
             Measured input torque ``T_e + T_m`` (engine and motor actual torques, N·m) for the
             input-side torque measurement of the landing (:meth:`landing_torque_measurement`).
+        input_speed_rad_s, clutch_map_torque_nm : float, optional
+            Measured engine speed (rad/s) and the calibrated map's torque of both clutches at
+            their measured positions (N·m), for the inertia estimate (``inertia_estimate``).
 
         Returns
         -------
@@ -369,6 +419,9 @@ class InertiaPhaseControl:
             self._slip_rate = 0.5 * self._slip_rate + 0.5 * raw if tau > dt else raw
         self._slip_prev = float(slip_rad_s)
         self._t_prev = float(t_s)
+        if self.inertia_estimate:
+            self._landing_inertia_correction(t_s, tau, uff, input_speed_rad_s, input_torque_meas_nm,
+                                             clutch_map_torque_nm)
         torque_meas = self.landing_torque_measurement(tau, r, slip_rad_s, output_torque_est_nm, input_torque_meas_nm)
         e = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - torque_meas])
         self._lower[0] = input_torque_min_nm
