@@ -83,10 +83,13 @@ class CoreConfig:
     inertia_fall_fraction: float = 0.35
     inertia_end_slip_rate_rad_s2: float = 25.0
     # the last part of the slip is run down at that terminal rate (InertiaReference.tail_slip_rad_s)
-    inertia_tail_slip_rad_s: float = 1.0
+    inertia_tail_slip_rad_s: float = 0.5
     # J_in estimated from the measured input side before the landing and used in it
     # (InertiaPhaseControl._landing_inertia_correction)
     inertia_estimate: bool = True
+    # with that estimate the input side's Q is good to a few per cent at any deceleration, so the
+    # landing trusts it from its start (weight ramped in over 40 ms, d0 = 500 rad/s²)
+    inertia_input_side_landing_estimated_rad_s2: float = 500.0
     # In the landing the torque channel is fed back on the output torque the input side implies
     # (engine + motor torque less the slip's inertia torque), blended in as the slip deceleration
     # falls below this (InertiaPhaseControl.landing_torque_measurement); 0 = the observer only
@@ -512,6 +515,9 @@ class TcuController:
             assert plan is not None
             target = inputs.inertia_time_target_s or self.config.default_inertia_time_s
             duration = max(self.config.min_inertia_reference_s, target - self.config.inertia_time_lead_s)
+            # the landing of the product controller (constant-rate tail, input-side torque
+            # measurement, J_in estimate); the PD comparison keeps the paper's landing
+            landing = self.mode.kind == "hinf"
             self.ipc = InertiaPhaseControl(self.cal, plan.from_gear, plan.to_gear, self.mode.kind,
                                            self.ff_error, ts_s=self.config.ts_s, duration_s=duration,
                                            design=self.designs[plan.from_gear],
@@ -524,9 +530,10 @@ class TcuController:
                                            fall_fraction=self.config.inertia_fall_fraction,
                                            end_slip_rate_rad_s2=self.config.inertia_end_slip_rate_rad_s2,
                                            stick_slip_rad_s=self.config.inertia_stick_slip_rad_s,
-                                           input_side_landing_rad_s2=self.config.inertia_input_side_landing_rad_s2,
-                                           tail_slip_rad_s=self.config.inertia_tail_slip_rad_s,
-                                           inertia_estimate=self.config.inertia_estimate)
+                                           input_side_landing_rad_s2=self.config.inertia_input_side_landing_rad_s2 if landing else 0.0,
+                                           tail_slip_rad_s=self.config.inertia_tail_slip_rad_s if landing else 0.0,
+                                           inertia_estimate=self.config.inertia_estimate and landing,
+                                           input_side_landing_estimated_rad_s2=self.config.inertia_input_side_landing_estimated_rad_s2)
 
         plan = seq.plan
         assert plan is not None

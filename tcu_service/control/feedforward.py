@@ -52,9 +52,18 @@ class FeedForward:
             ``(T_in, T_c,on)``, already scaled by ``1 − ff_error``.
         """
         p = self.params
+        t_c, rate = self._clutch_and_input_rate(ref, road_load_nm)
+        t_in = t_c + p.j_in * rate
+        scale = 1.0 - self.ff_error
+        return scale * t_in, scale * t_c
+
+    def input_acceleration_rad_s2(self, ref: ReferenceSample, road_load_nm: float = 0.0) -> float:
+        """``ω̇_in = ω̇_s,ref + i_on ω̇_o`` the feed-forward's inertia torque is made for (rad/s²)."""
+        return self._clutch_and_input_rate(ref, road_load_nm)[1]
+
+    def _clutch_and_input_rate(self, ref: ReferenceSample, road_load_nm: float) -> tuple[float, float]:
+        p = self.params
         w_w_dot = (ref.output_torque_nm - road_load_nm) / p.j_v
         w_o_dot = w_w_dot + ref.output_torque_accel_nm_s2 / p.k_o
         t_c = (ref.output_torque_nm + p.j_t * w_o_dot) / p.i_on
-        t_in = t_c + p.j_in * (ref.slip_rate_rad_s2 + p.i_on * w_o_dot)
-        scale = 1.0 - self.ff_error
-        return scale * t_in, scale * t_c
+        return t_c, ref.slip_rate_rad_s2 + p.i_on * w_o_dot

@@ -134,6 +134,9 @@ class InertiaPhaseControl:
         (:meth:`_landing_inertia_correction`).
     tail_slip_rad_s : float
         Constant-rate tail of the smooth landing (:class:`InertiaReference`).
+    input_side_landing_estimated_rad_s2, input_side_ramp_s : float
+        ``d₀`` once ``J_in`` is estimated (0 = keep ``input_side_landing_rad_s2``), and the ramp
+        (s) over which the input side's weight is brought in from the landing start then.
     input_side_landing_rad_s2 : float
         ``d₀`` of the input-side torque measurement of the landing (:meth:`landing_torque_measurement`);
         0 = off (the torque channel always measures the observer's estimate).
@@ -150,7 +153,8 @@ class InertiaPhaseControl:
                  end_slip_rate_rad_s2: float = 25.0, stick_slip_rad_s: float | None = None,
                  landing_grace_s: float = 0.08, design: GearPairDesign | None = None,
                  input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0,
-                 inertia_estimate: bool = False) -> None:
+                 inertia_estimate: bool = False, input_side_landing_estimated_rad_s2: float = 0.0,
+                 input_side_ramp_s: float = 0.04) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -176,6 +180,8 @@ class InertiaPhaseControl:
         self.input_side_landing_rad_s2 = float(input_side_landing_rad_s2)
         self.tail_slip_rad_s = float(tail_slip_rad_s)
         self.inertia_estimate = bool(inertia_estimate)
+        self.input_side_landing_estimated_rad_s2 = float(input_side_landing_estimated_rad_s2)
+        self.input_side_ramp_s = float(input_side_ramp_s)
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
         self.ff_preview_motor_s = self.ff_preview_s + extra[0]
@@ -203,7 +209,8 @@ class InertiaPhaseControl:
         self._slip_rate = 0.0
         self.input_side = InputSideClutchTorque(self.params.j_in)
         self.inertia_estimator = InputInertiaEstimator(self.params.j_in)
-        self._landing_inertia: tuple[float, float] | None = None  # (Ĵ_in, x at the landing start)
+        self._landing_inertia: tuple[float, float] | None = None  # (Ĵ_in, x when it was frozen)
+        self._inertia_known_s = math.inf  # τ at which Ĵ_in was frozen
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._lower = np.zeros(2)
@@ -265,6 +272,7 @@ class InertiaPhaseControl:
         self.input_side = InputSideClutchTorque(self.params.j_in)
         self.inertia_estimator = InputInertiaEstimator(self.params.j_in)
         self._landing_inertia = None
+        self._inertia_known_s = math.inf
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._done = False
@@ -328,45 +336,65 @@ class InertiaPhaseControl:
             return observer_nm
         q = self.input_side.update(self.t0 + tau_s, slip_rad_s, input_torque_meas_nm)
         start = self.reference.landing_start_s
+        if self._landing_inertia is not None and self.input_side_landing_estimated_rad_s2 > 0.0:
+            start = self._inertia_known_s  # with Ĵ_in, Q is trusted from the end of the rise on
         if q is None or start is None or tau_s < start:
             self._input_side_weight = 0.0
             return observer_nm
         self._torque_input_side = self.params.post_lock_output_torque_nm(q, self.road_load_nm)
-        w = 1.0 / (1.0 + (ref.slip_rate_rad_s2 / d0) ** 2)
+        if self._landing_inertia is not None and self.input_side_landing_estimated_rad_s2 > 0.0:
+            # with Ĵ_in the error of Q is a few per cent of J_in ω̇_s: trusted from the end of the
+            # rise, ramped in over ``input_side_ramp_s`` so the torque loop sees no step
+            d0 = self.input_side_landing_estimated_rad_s2
+            ramp = self.input_side_ramp_s
+            x = (tau_s - start) / ramp if ramp > 0.0 else 1.0
+            w0 = 0.5 - 0.5 * math.cos(math.pi * min(1.0, max(0.0, x)))
+        else:
+            w0 = 1.0
+        w = w0 / (1.0 + (ref.slip_rate_rad_s2 / d0) ** 2)
         self._input_side_weight = w
         return (1.0 - w) * observer_nm + w * self._torque_input_side
 
     def _landing_inertia_correction(self, t_s: float, tau_s: float, uff: np.ndarray, input_speed_rad_s: float | None,
                                     input_torque_nm: float | None, clutch_map_nm: float | None) -> None:
-        """Estimate ``J_in`` before the landing; in the landing correct the feed-forward's inertia
-        torque by ``(Ĵ_in − J_in,cal)·(ω̇_s,ref(τ) − ω̇_s,ref(τ_C))`` and measure ``Q`` with ``Ĵ_in``.
+        """Estimate ``J_in`` over the rise; after it, correct the feed-forward's inertia torque by
+        the change of its deficit ``D = Ĵ_in ω̇_in,ref − (T_in,ff − T_c,ff)`` since then, and
+        measure ``Q`` with ``Ĵ_in``.
 
         Why. With a true ``J_in`` off the calibration (±25 %) the feed-forward's inertia torque
         ``J_in ω̇_s,ref`` is off by 20–30 N·m through the hold, which the slip loop's integral
-        supplies. In the landing that need falls with the deceleration within ≈ 140 ms, faster
-        than the loop (τ ≈ 0.1 s) unwinds, so a heavy input side was still pulled down hard at
-        lock-up (120–190 rad/s²), landed early, and the input side's ``Q`` was off by
-        ``δJ ω̇_s`` too. The correction is zero at the landing start ``τ_C`` (bumpless: the
-        integrator holds the inertia error then) and takes it back as the deceleration falls.
+        supplies; so it does when the feed-forward itself is off (its inertia torque
+        ``T_in,ff − T_c,ff`` short of ``Ĵ_in ω̇_in,ref``). In the landing that need falls with the
+        deceleration within ≈ 140 ms, faster than the loop (τ ≈ 0.1 s) unwinds, so a heavy input
+        side was still pulled down hard at lock-up (120–190 rad/s²), landed early, and the input
+        side's ``Q`` was off by ``δJ ω̇_s`` too. The correction ``D(τ) − D(τ₁)`` is zero when the
+        estimate is frozen at the end of the rise (bumpless: the integrator holds the deficit
+        then), stays ≈ 0 through the hold and takes the deficit back as the deceleration falls.
         ``Ĵ_in`` is :class:`tcu_service.control.inputside.InputInertiaEstimator` over the rise
-        and the hold (measured quantities only); ``uff`` is modified in place.
+        (measured quantities only), frozen at its end ``τ₁``; the correction is zero through
+        the hold (constant deceleration) as well; ``uff`` is modified in place.
         """
         ref = self.reference
         assert ref is not None
-        start = ref.landing_start_s
-        if start is None:
+        end = ref.rise_end_s
+        if end is None:
             return
-        if tau_s < start:
+        if tau_s < end:
             if input_speed_rad_s is not None and input_torque_nm is not None and clutch_map_nm is not None:
                 self.inertia_estimator.update(t_s, input_speed_rad_s, input_torque_nm, clutch_map_nm)
             return
-        x = ref.sample(tau_s + self.ff_preview_motor_s).slip_rate_rad_s2
+        r_m = ref.sample(tau_s + self.ff_preview_motor_s)
+        t_in_ff, t_c_ff = self.ff.torques(r_m, self.road_load_nm)
         if self._landing_inertia is None:
-            j_hat = self.inertia_estimator.estimate_kg_m2
-            self._landing_inertia = (j_hat, x)
-            self.input_side.j_in = j_hat
-        j_hat, x0 = self._landing_inertia
-        uff[0] += (j_hat - self.params.j_in) * (x - x0)
+            self._landing_inertia = (self.inertia_estimator.estimate_kg_m2, 0.0)
+            self._inertia_known_s = tau_s
+            self.input_side.j_in = self._landing_inertia[0]
+        j_hat = self._landing_inertia[0]
+        # the measured inertia torque less the one the feed-forward supplies
+        deficit = j_hat * self.ff.input_acceleration_rad_s2(r_m, self.road_load_nm) - (t_in_ff - t_c_ff)
+        if self._inertia_known_s == tau_s:
+            self._landing_inertia = (j_hat, deficit)
+        uff[0] += deficit - self._landing_inertia[1]
 
     @property
     def landing_inertia_kg_m2(self) -> float | None:

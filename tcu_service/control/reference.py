@@ -306,3 +306,10 @@ class InertiaReference:
         if self.initial_slip_rad_s > self.lockup_slip_rad_s:
             return 0.5 * self.duration_s
         return None
+
+    @property
+    def rise_end_s(self) -> float | None:
+        """Time (s since the phase start) at which the slip deceleration has risen to its peak
+        (``τ₁`` of the smooth and soft landings); None for the smoothstep or without a slip."""
+        land = self._landing
+        return None if land is None else land.tau_rise_s
