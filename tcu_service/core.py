@@ -144,6 +144,8 @@ class CoreConfig:
     # the slip landed faster than the reference (true μ or J_in off the calibration): a dip of
     # 10–20 % of a light-load output torque.
     lockup_inertia_measured: bool = True
+    # ... and already when the clutch is predicted to stick before the next cycle
+    lockup_return_on_predicted_stick: bool = True
     active_damping_ratio: float = 0.6
     active_damping_fade_s: float = 0.10  # gain faded out (cosine) over the last part of LOCKUP
     active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
@@ -248,6 +250,16 @@ class TcuController:
         # the on-coming clutch never carries more than is put in: T_c,on > T_in would already pull
         # the engine down (start the speed change) against the still-stuck off-going clutch
         return t_in, ratio * min(t_on_end, t_in)
+
+    def _sticks_before_next_cycle(self, slip_rad_s: float) -> bool:
+        """The measured slip and its rate (input-side tracker) reach zero before the next cycle's
+        command acts: the input torque then returns to ``Q`` now, so that it arrives with the stick
+        (waiting for the clutch to be *measured* stuck returned it 10–20 ms late, a dip of up to
+        10 % of a light-load output torque)."""
+        q = self._lockup_q
+        if not self.config.lockup_return_on_predicted_stick or q is None or q.slip_rate_rad_s2 is None:
+            return False
+        return slip_rad_s > 0.0 and slip_rad_s + q.slip_rate_rad_s2 * self.config.ts_s <= 0.0
 
     def _lockup_return_torque(self, inputs: TcuInputs, clock: float, slip_rad_s: float, stuck: bool) -> None:
         """Input torque the blend of LOCKUP starts from once the clutch is measured stuck.
@@ -651,7 +663,7 @@ class TcuController:
         if self._lockup_soft_end_s is None:
             soft_nm = self._lockup_from_clutch_nm + c.lockup_soft_rate_nm_s * e
             slip_now = self._slip(inputs, plan.to_gear)
-            if (abs(slip_now) <= c.lockup_soft_slip_rad_s
+            if (abs(slip_now) <= c.lockup_soft_slip_rad_s or self._sticks_before_next_cycle(slip_now)
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
                 self._lockup_soft_end_s = e
                 self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
