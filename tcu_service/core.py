@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.control.designfile import load_designs
-from tcu_service.control.inertia import InertiaPhaseControl
+from tcu_service.control.inertia import LOCKUP_SLIP_RAD_S, InertiaPhaseControl
 from tcu_service.control.inputside import InputSideClutchTorque
 from tcu_service.control.observer import OutputTorqueObserver
 from tcu_service.reactions import ReactionLadder, Reactions
@@ -84,6 +84,8 @@ class CoreConfig:
     inertia_end_slip_rate_rad_s2: float = 25.0
     # the last part of the slip is run down at that terminal rate (InertiaReference.tail_slip_rad_s)
     inertia_tail_slip_rad_s: float = 0.5
+    # below ≈ 5 rpm the slip reference approaches −δ exponentially (InertiaReference.final_offset_rad_s)
+    inertia_final_offset_rad_s: float = 0.1
     # J_in estimated from the measured input side before the landing and used in it
     # (InertiaPhaseControl._landing_inertia_correction)
     inertia_estimate: bool = True
@@ -96,7 +98,7 @@ class CoreConfig:
     inertia_input_side_landing_rad_s2: float = 60.0
     # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 3 rpm,
     # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below
-    inertia_stick_slip_rad_s: float | None = 0.3
+    inertia_stick_slip_rad_s: float | None = 0.1
     # Off-going clutch capacity floor during the handover, × its quasi-static load T_in − T_c,on.
     # 0 = off: the ramp alone. In a power-on upshift the accelerating engine's inertia torque
     # (J_in ω̇_in ≈ 28 N·m on upshift_1_2) relieves the off-going clutch, whose real load falls to 0 at
@@ -123,8 +125,8 @@ class CoreConfig:
     # measured slip is below ``lockup_soft_slip_rad_s`` (at most ``lockup_soft_max_s``), and only
     # then is ramped to the clamp position. The end slope of the slip is ≈ √(2 ω_s ṫ/J_in).
     # 0 = off (clamp ramp from the start of LOCKUP).
-    lockup_soft_rate_nm_s: float = 150.0
-    lockup_soft_slip_rad_s: float = 0.3
+    lockup_soft_rate_nm_s: float = 50.0
+    lockup_soft_slip_rad_s: float = 0.1
     lockup_soft_max_s: float = 0.12
     # Active damping of the driveline shuffle after lock-up ("anti-jerk"): during LOCKUP the motor
     # adds ``−K (ω_o − ω_w)``, the twist rate of the drive shafts measured on CAN (output-shaft speed
@@ -214,6 +216,7 @@ class TcuController:
         self._lockup_inertia_nm = 0.0
         self._lockup_q: InputSideClutchTorque | None = None  # input-side clutch torque in the soft close
         self._lockup_soft_end_s: float | None = None  # elapsed LOCKUP time when the soft close ended
+        self._lockup_soft_rate_nm_s = self.config.lockup_soft_rate_nm_s
         self._slip_ref = 0.0
         self._torque_ref = 0.0
         self._last: TcuOutputs | None = None
@@ -545,7 +548,8 @@ class TcuController:
                                            input_side_landing_rad_s2=self.config.inertia_input_side_landing_rad_s2 if landing else 0.0,
                                            tail_slip_rad_s=self.config.inertia_tail_slip_rad_s if landing else 0.0,
                                            inertia_estimate=self.config.inertia_estimate and landing,
-                                           input_side_landing_estimated_rad_s2=self.config.inertia_input_side_landing_estimated_rad_s2)
+                                           input_side_landing_estimated_rad_s2=self.config.inertia_input_side_landing_estimated_rad_s2,
+                                           final_offset_rad_s=self.config.inertia_final_offset_rad_s if landing else 0.0)
 
         plan = seq.plan
         assert plan is not None
@@ -649,6 +653,10 @@ class TcuController:
             self._lockup_from_mm = positions[plan.on_shaft]
             self._lockup_from_clutch_nm = cmd.oncoming_clutch_torque_nm
             self._lockup_soft_end_s = None if self.config.lockup_soft_rate_nm_s > 0.0 else 0.0
+            # a residual slip above 10 rpm (the reference ended with the slip late) is closed
+            # proportionally faster, so the soft close takes about as long as for 10 rpm
+            self._lockup_soft_rate_nm_s = self.config.lockup_soft_rate_nm_s * max(
+                1.0, abs(self._slip(inputs, plan.to_gear)) / LOCKUP_SLIP_RAD_S)
             if self._lockup_soft_end_s is not None:
                 self._lockup_return_torque(inputs, clock, self._slip(inputs, plan.to_gear), stuck=True)
             self.ipc = None
@@ -661,7 +669,7 @@ class TcuController:
         clamp_mm = self._position(clamp_t)
         c = self.config
         if self._lockup_soft_end_s is None:
-            soft_nm = self._lockup_from_clutch_nm + c.lockup_soft_rate_nm_s * e
+            soft_nm = self._lockup_from_clutch_nm + self._lockup_soft_rate_nm_s * e
             slip_now = self._slip(inputs, plan.to_gear)
             if (abs(slip_now) <= c.lockup_soft_slip_rad_s or self._sticks_before_next_cycle(slip_now)
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):

@@ -25,7 +25,7 @@ decides what to do then (e.g. clamp anyway or abort the shift).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -132,6 +132,8 @@ class InertiaPhaseControl:
     inertia_estimate : bool
         Estimate ``J_in`` from the measured input side before the landing and use it there
         (:meth:`_landing_inertia_correction`).
+    final_offset_rad_s : float
+        Exponential final approach below ``ε`` (:class:`InertiaReference`).
     tail_slip_rad_s : float
         Constant-rate tail of the smooth landing (:class:`InertiaReference`).
     input_side_landing_estimated_rad_s2, input_side_ramp_s : float
@@ -154,7 +156,7 @@ class InertiaPhaseControl:
                  landing_grace_s: float = 0.08, design: GearPairDesign | None = None,
                  input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0,
                  inertia_estimate: bool = False, input_side_landing_estimated_rad_s2: float = 0.0,
-                 input_side_ramp_s: float = 0.04) -> None:
+                 input_side_ramp_s: float = 0.04, final_offset_rad_s: float = 0.0) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -182,6 +184,7 @@ class InertiaPhaseControl:
         self.inertia_estimate = bool(inertia_estimate)
         self.input_side_landing_estimated_rad_s2 = float(input_side_landing_estimated_rad_s2)
         self.input_side_ramp_s = float(input_side_ramp_s)
+        self.final_offset_rad_s = float(final_offset_rad_s)
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
         self.ff_preview_motor_s = self.ff_preview_s + extra[0]
@@ -211,6 +214,7 @@ class InertiaPhaseControl:
         self.inertia_estimator = InputInertiaEstimator(self.params.j_in)
         self._landing_inertia: tuple[float, float] | None = None  # (Ĵ_in, x when it was frozen)
         self._inertia_known_s = math.inf  # τ at which Ĵ_in was frozen
+        self._final_checked = False  # the final approach was chosen (on time / late slip)
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._lower = np.zeros(2)
@@ -261,7 +265,8 @@ class InertiaPhaseControl:
                                           landing_fraction=self.landing_fraction,
                                           profile=self.profile, fall_fraction=self.fall_fraction,
                                           end_slip_rate_rad_s2=self.end_slip_rate_rad_s2,
-                                          tail_slip_rad_s=self.tail_slip_rad_s)
+                                          tail_slip_rad_s=self.tail_slip_rad_s,
+                                          final_offset_rad_s=self.final_offset_rad_s)
         r = self.reference.sample(0.0)
         uff = self._feedforward(0.0)
         e0 = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - output_torque_nm])
@@ -273,6 +278,7 @@ class InertiaPhaseControl:
         self.inertia_estimator = InputInertiaEstimator(self.params.j_in)
         self._landing_inertia = None
         self._inertia_known_s = math.inf
+        self._final_checked = False
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._done = False
@@ -401,6 +407,22 @@ class InertiaPhaseControl:
         """``Ĵ_in`` used in the landing (None before the landing or without the estimate)."""
         return None if self._landing_inertia is None else self._landing_inertia[0]
 
+    def _choose_final_approach(self, tau_s: float, slip_rad_s: float) -> None:
+        """When the reference reaches its exponential final approach, keep it only for a slip that
+        is on time (measured below 10 rpm): a late slip is pulled on through zero at ``d_end``
+        instead, as the flat exponential would let it creep (30–40 ms longer phases)."""
+        ref = self.reference
+        if ref is None or self._final_checked:
+            return
+        start = ref.final_approach_start_s
+        if start is None:
+            self._final_checked = True
+            return
+        if tau_s >= start:
+            self._final_checked = True
+            if slip_rad_s >= self.lockup_slip_rad_s:
+                self.reference = replace(ref, final_offset_rad_s=0.0)
+
     @property
     def slip_rate_rad_s2(self) -> float:
         """Measured slip rate (filtered backward difference, rad/s²) of the last step."""
@@ -438,6 +460,7 @@ class InertiaPhaseControl:
         if self.reference is None:
             raise RuntimeError("InertiaPhaseControl.step() before start()")
         tau = t_s - self.t0
+        self._choose_final_approach(tau, slip_rad_s)
         r = self.reference.sample(tau)
         # feed-forward previews the reference by the transport delay + half a hold interval
         uff = self._feedforward(tau)

@@ -101,6 +101,8 @@ class _SmoothLanding:
     tau_hold_s: float
     tau_fall_s: float
     end_rate_rad_s2: float  # d_end (> 0: deceleration)
+    final_start_rad_s: float = 0.0  # s_f: slip where the final approach starts
+    final_offset_rad_s: float = 0.0  # δ_f of the final approach (0 = linear at d_end)
 
     def sample(self, s0: float, tau: float) -> tuple[float, float, float]:
         a, t1, tb, t2, de = self.a, self.tau_rise_s, self.tau_hold_s, self.tau_fall_s, self.end_rate_rad_s2
@@ -121,11 +123,20 @@ class _SmoothLanding:
             acc = (a - de) * w * math.sin(2.0 * w * x)
             return s_c - drop, rate, acc
         s_e = s_c - de * t2 - (a - de) * t2 / 2.0
-        return s_e - de * (x - t2), -de, 0.0
+        s_lin = s_e - de * (x - t2)
+        off, s_f = self.final_offset_rad_s, self.final_start_rad_s
+        if off > 0.0 and s_lin < s_f and de > 0.0:
+            # below s_f: exponential approach to −δ, slope continuous there (τ_f = (s_f + δ)/d_end)
+            tau_f = (s_f + off) / de
+            x_f = t2 + (s_e - s_f) / de
+            e = math.exp(-(x - x_f) / tau_f)
+            return (s_f + off) * e - off, -(s_f + off) * e / tau_f, (s_f + off) * e / tau_f**2
+        return s_lin, -de, 0.0
 
 
 def _solve_smooth_landing(s0: float, duration_s: float, eps: float, rise: float, fall: float,
-                          end_rate: float, tail: float = 0.0) -> _SmoothLanding | None:
+                          end_rate: float, tail: float = 0.0, final_offset: float = 0.0,
+                          final_start: float = 0.0) -> _SmoothLanding | None:
     """Closed-form smooth landing; None when it does not exist (hold < 0 or ``a ≤ d_end``).
     ``tail``: the fall ends at ``ε + tail`` and the last ``tail`` of slip is run down at ``d_end``."""
     t1, t2 = rise * duration_s, fall * duration_s
@@ -136,7 +147,7 @@ def _solve_smooth_landing(s0: float, duration_s: float, eps: float, rise: float,
     a = (s0 - eps - tail - end_rate * t2 / 2.0) / (t1 / 2.0 + hold + t2 / 2.0)
     if not a > end_rate:
         return None
-    return _SmoothLanding(a, t1, hold, t2, end_rate)
+    return _SmoothLanding(a, t1, hold, t2, end_rate, min(eps, final_start), final_offset)
 
 
 def _solve_soft_landing(s0: float, duration_s: float, eps: float, rise: float, land: float,
@@ -191,6 +202,13 @@ class InertiaReference:
         ``τ₂/T``: the smooth landing's deceleration fall.
     end_slip_rate_rad_s2 : float
         ``d_end``: slip rate of the smooth landing at ``T`` (rad/s², magnitude).
+    final_offset_rad_s, final_start_rad_s : float
+        ``δ_f``, ``s_f``: below ``s_f`` (< ``ε``, so a late slip is still pulled through
+        ``ε`` at ``d_end``) the smooth landing approaches ``−δ_f`` exponentially, its slope
+        continuous at ``s_f`` (``τ_f = (s_f + δ_f)/d_end``), so the clutch sticks at a slip rate
+        of only ``δ_f/τ_f`` and the inertia torque that vanishes at the stick, ``J_in |ω̇_s|``,
+        is ≈ 1 N·m instead of ``J_in d_end`` ≈ 5.5 N·m (10 % of a 50 N·m light load); ``δ_f = 0``:
+        the slip goes on through zero at ``d_end``.
     tail_slip_rad_s : float
         ``h``: the smooth landing's deceleration reaches ``d_end`` already at ``ε + h`` and the
         slip runs the last ``h`` down at that rate (``h/d_end`` seconds before ``T``). A slip
@@ -214,6 +232,8 @@ class InertiaReference:
     fall_fraction: float = 0.35
     end_slip_rate_rad_s2: float = 25.0
     tail_slip_rad_s: float = 0.0
+    final_offset_rad_s: float = 0.0
+    final_start_rad_s: float = 0.5
     _landing: _SoftLanding | _SmoothLanding | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -233,10 +253,11 @@ class InertiaReference:
         elif self.profile == "smooth_landing" and self.initial_slip_rad_s > self.lockup_slip_rad_s:
             landing = _solve_smooth_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
                                             self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2,
-                                            self.tail_slip_rad_s)
+                                            self.tail_slip_rad_s, self.final_offset_rad_s, self.final_start_rad_s)
             if landing is None and self.tail_slip_rad_s > 0.0:  # too little slip or time for a tail
                 landing = _solve_smooth_landing(self.initial_slip_rad_s, self.duration_s, self.lockup_slip_rad_s,
-                                                self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2)
+                                                self.rise_fraction, self.fall_fraction, self.end_slip_rate_rad_s2,
+                                                0.0, self.final_offset_rad_s, self.final_start_rad_s)
         object.__setattr__(self, "_landing", landing)
 
     @property
@@ -313,3 +334,15 @@ class InertiaReference:
         (``τ₁`` of the smooth and soft landings); None for the smoothstep or without a slip."""
         land = self._landing
         return None if land is None else land.tau_rise_s
+
+    @property
+    def final_approach_start_s(self) -> float | None:
+        """Time (s since the phase start) at which the smooth landing's exponential final
+        approach begins (the slip reference at ``s_f``); None without one."""
+        land = self._landing
+        if not isinstance(land, _SmoothLanding) or not (land.final_offset_rad_s > 0.0 and land.end_rate_rad_s2 > 0.0):
+            return None
+        s_c = self.initial_slip_rad_s - land.a * land.tau_rise_s / 2.0 - land.a * land.tau_hold_s
+        s_e = s_c - land.end_rate_rad_s2 * land.tau_fall_s - (land.a - land.end_rate_rad_s2) * land.tau_fall_s / 2.0
+        x_f = land.tau_fall_s + max(0.0, s_e - land.final_start_rad_s) / land.end_rate_rad_s2
+        return land.tau_rise_s + land.tau_hold_s + x_f
