@@ -354,6 +354,16 @@ class TcuController:
                                                       self._clutch_slip(inputs, clutch))
         return self._cmd_clutch[clutch]
 
+    def _clutch_torque_on_input(self, inputs: TcuInputs) -> float:
+        """Torque both slipping clutches take from the input side (N·m): the calibrated map at the
+        measured positions, each with the sign of its measured slip (the off-going clutch can slip
+        backwards for a moment after its release, when the engine flares before the speed change)."""
+        total = 0.0
+        for k in (1, 2):
+            slip = self._clutch_slip(inputs, k)
+            total += math.copysign(self._clutch_torque(inputs, k), slip) if slip != 0.0 else 0.0
+        return total
+
     def _observe(self, inputs: TcuInputs) -> float:
         """Run the output-torque observer for this cycle (held while its inputs are invalid)."""
         seq = self.seq
@@ -625,7 +635,7 @@ class TcuController:
                                 inputs.engine_torque_nm + limit, inputs.engine_torque_nm - limit,
                                 self.clutch_map.capacity_nm, input_torque_meas_nm=measured_in,
                                 input_speed_rad_s=inputs.input_speed_rad_s,
-                                clutch_map_torque_nm=(self._clutch_torque(inputs, 1) + self._clutch_torque(inputs, 2))
+                                clutch_map_torque_nm=self._clutch_torque_on_input(inputs)
                                 if inputs.clutch_validity.valid else None)
             self._slip_ref = cmd.slip_ref_rad_s
             self._torque_ref = cmd.output_torque_ref_nm
