@@ -120,11 +120,7 @@ def test_ff_error_hinf_torque_tracking(runs, gear):
     assert runs(gear, "hinf", 0.3)["torque_rms_error_second_half_pct"] <= 5.0
 
 
-@_xfail({
-    1: "30 % weak FF lands the slip early on 1→2: 0.353 s measured (< 0.36). The FF deficit of the "
-       "motor's inertia compensation (≈ 30 N·m) falls away within the 140 ms landing, faster "
-       "than the 25 rad/s slip loop (τ ≈ 0.10 s) can follow; see docs/RESULTS.md",
-})
+@_xfail({})
 def test_ff_error_hinf_inertia_phase(runs, gear):
     assert 0.36 <= runs(gear, "hinf", 0.3)["inertia_phase_s"] <= 0.44
 
