@@ -3,7 +3,8 @@
 Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete without SAFE_STATE
 or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
 yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
-Measured: inertia phase 95 / 100 inside 0.32–0.48 s, post-lock oscillation 100 / 100.
+Measured: inertia phase 96 / 100 inside 0.32–0.48 s, lock-up slip acceleration 96 / 100 ≤ 100 rad/s²,
+post-lock oscillation 100 / 100; peak jerk 90 / 100, lock-up shock 88 / 100 (strict xfails).
 """
 
 from __future__ import annotations
@@ -43,17 +44,16 @@ def test_every_case(summary, kpi):
 
 @pytest.mark.parametrize("kpi", [
     "inertia_phase_s",
+    "lockup_slip_accel_rad_s2",
     "post_lock_oscillation_pct",
     pytest.param("peak_jerk_m_s3", marks=pytest.mark.xfail(strict=True, reason=(
-        "90 % of these 100 cases (1→2: 54 % of 24 in the first 120): the release jerk of 1→2 at low μ / high torque, "
-        "where the off-going clutch lets go before the on-coming one carries its share"))),
-    pytest.param("lockup_slip_accel_rad_s2", marks=pytest.mark.xfail(strict=True, reason=(
-        "84 % of these 100 cases (2→3: 75 %, 3→4: 79 % of 24 in the first 120): plant changes land the slip like an "
-        "FF error does, faster than the 25 rad/s slip loop can follow"))),
+        "90 % of these 100 cases (1→2: 11 of 20; 58.5 % of 200 in the 1000-case run): the release "
+        "jerk of 1→2 at high torque / low μ, where the off-going clutch lets go before the on-coming "
+        "one carries its share (the torque-phase handover runs open loop on the clutch map)"))),
     pytest.param("lockup_shock_pct", marks=pytest.mark.xfail(strict=True, reason=(
-        "28 % of these 100 cases ≤ 5 %: the landing of the slip under plant changes "
-        "(lock-up at 100–190 rad/s², as with an FF error) steps the output torque; up to 30 % "
-        "at light load"))),
+        "88 % of these 100 cases ≤ 5 % (86.3 % of the 1000-case run, worst 13.5 %): cars whose slip "
+        "leads its reference (true μ high, J_in low, high torque) stick before the torque loop has "
+        "brought the clutch to the driver torque; 5–8 % mostly"))),
 ])
 def test_95_percent(summary, kpi):
     assert _yield(summary, kpi) >= 0.95
