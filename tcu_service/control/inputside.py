@@ -105,18 +105,18 @@ class InputInertiaEstimator:
         self.j_cal = float(input_inertia_kg_m2)
         self.bounds = (float(bounds[0]), float(bounds[1]))
         self.min_rate_spread_rad_s2 = float(min_rate_spread_rad_s2)
-        self._prev: tuple[float, float, float] | None = None
+        self._prev: tuple[float, float, float, float] | None = None
         self._s = [0.0] * 6  # Σa², Σab, Σb², Σay, Σby, n with a = T_c,map, b = ω̇_in, y = T_in
 
     def update(self, t_s: float, input_speed_rad_s: float, input_torque_nm: float, clutch_map_nm: float) -> None:
         """Add one sample (time s, engine speed rad/s, measured ``T_in`` and ``T_c,map`` N·m)."""
         prev = self._prev
-        self._prev = (float(t_s), float(input_speed_rad_s), float(input_torque_nm))
+        self._prev = (float(t_s), float(input_speed_rad_s), float(input_torque_nm), float(clutch_map_nm))
         if prev is None or not t_s > prev[0]:
             return
         b = (input_speed_rad_s - prev[1]) / (t_s - prev[0])
-        y = 0.5 * (input_torque_nm + prev[2])  # the mean torque over the same interval
-        a = float(clutch_map_nm)
+        y = 0.5 * (input_torque_nm + prev[2])  # the mean torques over the same interval
+        a = 0.5 * (clutch_map_nm + prev[3])
         s = self._s
         s[0] += a * a
         s[1] += a * b
