@@ -3,8 +3,8 @@
 Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete without SAFE_STATE
 or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
 yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
-Measured: inertia phase 96 / 100 inside 0.32–0.48 s, lock-up slip acceleration 96 / 100 ≤ 100 rad/s²,
-post-lock oscillation 100 / 100; peak jerk 90 / 100, lock-up shock 88 / 100 (strict xfails).
+Measured: inertia phase 95 / 100 inside 0.32–0.48 s, lock-up slip acceleration 99 / 100 ≤ 100 rad/s²,
+post-lock oscillation 100 / 100; peak jerk 90 / 100, lock-up shock 86 / 100 (strict xfails).
 """
 
 from __future__ import annotations
@@ -51,9 +51,9 @@ def test_every_case(summary, kpi):
         "jerk of 1→2 at high torque / low μ, where the off-going clutch lets go before the on-coming "
         "one carries its share (the torque-phase handover runs open loop on the clutch map)"))),
     pytest.param("lockup_shock_pct", marks=pytest.mark.xfail(strict=True, reason=(
-        "88 % of these 100 cases ≤ 5 % (86.3 % of the 1000-case run, worst 13.5 %): cars whose slip "
-        "leads its reference (true μ high, J_in low, high torque) stick before the torque loop has "
-        "brought the clutch to the driver torque; 5–8 % mostly"))),
+        "86 % of these 100 cases ≤ 5 % (88.4 % of the 1000-case run, worst 13.4 %): cars whose slip "
+        "leads or lags its reference far (true μ and J_in off the calibration, high torque) stick "
+        "before the torque loop has brought the clutch to the driver torque; 5–8 % mostly"))),
 ])
 def test_95_percent(summary, kpi):
     assert _yield(summary, kpi) >= 0.95
