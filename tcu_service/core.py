@@ -96,8 +96,9 @@ class CoreConfig:
     # (engine + motor torque less the slip's inertia torque), blended in as the slip deceleration
     # falls below this (InertiaPhaseControl.landing_torque_measurement); 0 = the observer only
     inertia_input_side_landing_rad_s2: float = 60.0
-    # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 3 rpm,
-    # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below
+    # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 1 rpm,
+    # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below. (3 rpm
+    # left the soft close below to force the last slip shut, J_in·|ω̇_s| ≈ 5 N·m of step at the stick.)
     inertia_stick_slip_rad_s: float | None = 0.1
     # Off-going clutch capacity floor during the handover, × its quasi-static load T_in − T_c,on.
     # 0 = off: the ramp alone. In a power-on upshift the accelerating engine's inertia torque
@@ -123,7 +124,9 @@ class CoreConfig:
     # then at once closes that slip in ≈ 20 ms (≈ 100 rad/s² at the 10 rpm mark). Instead the
     # on-coming clutch torque first rises from its inertia-phase value at this rate until the
     # measured slip is below ``lockup_soft_slip_rad_s`` (at most ``lockup_soft_max_s``), and only
-    # then is ramped to the clamp position. The end slope of the slip is ≈ √(2 ω_s ṫ/J_in).
+    # then is ramped to the clamp position. The end slope of the slip is ≈ √(2 ω_s ṫ/J_in), and the
+    # clutch torque above Q at the stick ≈ √(2 ω_s J_in ṫ): 50 N·m/s from 1 rpm is ≈ 1 N·m (150 N·m/s
+    # from 3 rpm was ≈ 3.5 N·m). A residual slip above 10 rpm is closed proportionally faster.
     # 0 = off (clamp ramp from the start of LOCKUP).
     lockup_soft_rate_nm_s: float = 50.0
     lockup_soft_slip_rad_s: float = 0.1
