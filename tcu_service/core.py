@@ -43,7 +43,8 @@ from dataclasses import dataclass, replace
 from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.control.designfile import load_designs
-from tcu_service.control.inertia import InertiaPhaseControl
+from tcu_service.control.inertia import LOCKUP_SLIP_RAD_S, InertiaPhaseControl
+from tcu_service.control.inputside import InputSideClutchTorque
 from tcu_service.control.observer import OutputTorqueObserver
 from tcu_service.reactions import ReactionLadder, Reactions
 from tcu_service.sequencer import SequencerTiming, ShiftPlan, ShiftSequencer
@@ -81,9 +82,24 @@ class CoreConfig:
     inertia_actuator_preview: bool = True
     inertia_fall_fraction: float = 0.35
     inertia_end_slip_rate_rad_s2: float = 25.0
-    # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 3 rpm,
-    # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below
-    inertia_stick_slip_rad_s: float | None = 0.3
+    # the last part of the slip is run down at that terminal rate (InertiaReference.tail_slip_rad_s)
+    inertia_tail_slip_rad_s: float = 0.5
+    # below ≈ 5 rpm the slip reference approaches −δ exponentially (InertiaReference.final_offset_rad_s)
+    inertia_final_offset_rad_s: float = 0.1
+    # J_in estimated from the measured input side before the landing and used in it
+    # (InertiaPhaseControl._landing_inertia_correction)
+    inertia_estimate: bool = True
+    # with that estimate the input side's Q is good to a few per cent at any deceleration, so the
+    # landing trusts it from its start (weight ramped in over 40 ms, d0 = 500 rad/s²)
+    inertia_input_side_landing_estimated_rad_s2: float = 500.0
+    # In the landing the torque channel is fed back on the output torque the input side implies
+    # (engine + motor torque less the slip's inertia torque), blended in as the slip deceleration
+    # falls below this (InertiaPhaseControl.landing_torque_measurement); 0 = the observer only
+    inertia_input_side_landing_rad_s2: float = 60.0
+    # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 1 rpm,
+    # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below. (3 rpm
+    # left the soft close below to force the last slip shut, J_in·|ω̇_s| ≈ 5 N·m of step at the stick.)
+    inertia_stick_slip_rad_s: float | None = 0.1
     # Off-going clutch capacity floor during the handover, × its quasi-static load T_in − T_c,on.
     # 0 = off: the ramp alone. In a power-on upshift the accelerating engine's inertia torque
     # (J_in ω̇_in ≈ 28 N·m on upshift_1_2) relieves the off-going clutch, whose real load falls to 0 at
@@ -108,10 +124,12 @@ class CoreConfig:
     # then at once closes that slip in ≈ 20 ms (≈ 100 rad/s² at the 10 rpm mark). Instead the
     # on-coming clutch torque first rises from its inertia-phase value at this rate until the
     # measured slip is below ``lockup_soft_slip_rad_s`` (at most ``lockup_soft_max_s``), and only
-    # then is ramped to the clamp position. The end slope of the slip is ≈ √(2 ω_s ṫ/J_in).
+    # then is ramped to the clamp position. The end slope of the slip is ≈ √(2 ω_s ṫ/J_in), and the
+    # clutch torque above Q at the stick ≈ √(2 ω_s J_in ṫ): 50 N·m/s from 1 rpm is ≈ 1 N·m (150 N·m/s
+    # from 3 rpm was ≈ 3.5 N·m). A residual slip above 10 rpm is closed proportionally faster.
     # 0 = off (clamp ramp from the start of LOCKUP).
-    lockup_soft_rate_nm_s: float = 150.0
-    lockup_soft_slip_rad_s: float = 0.3
+    lockup_soft_rate_nm_s: float = 50.0
+    lockup_soft_slip_rad_s: float = 0.1
     lockup_soft_max_s: float = 0.12
     # Active damping of the driveline shuffle after lock-up ("anti-jerk"): during LOCKUP the motor
     # adds ``−K (ω_o − ω_w)``, the twist rate of the drive shafts measured on CAN (output-shaft speed
@@ -125,6 +143,14 @@ class CoreConfig:
     # the blend; the motor returns it in one step at the stick instead (no output-torque step: it
     # replaces the vanished inertia torque).
     lockup_inertia_step: bool = True
+    # ... measured instead: at the stick the input torque returns to the input-side clutch torque
+    # Q = T_in − J_in ω̇_s of the last slipping sample (tcu_service.control.inputside), whatever the
+    # slip rate was. The nominal J_in·d_end left the input torque 10–20 N·m short at the stick when
+    # the slip landed faster than the reference (true μ or J_in off the calibration): a dip of
+    # 10–20 % of a light-load output torque.
+    lockup_inertia_measured: bool = True
+    # ... and already when the clutch is predicted to stick before the next cycle
+    lockup_return_on_predicted_stick: bool = True
     active_damping_ratio: float = 0.6
     active_damping_fade_s: float = 0.10  # gain faded out (cosine) over the last part of LOCKUP
     active_damping_max_nm: float = 30.0  # |damping torque| cap at the motor
@@ -193,7 +219,9 @@ class TcuController:
         self._lockup_from_mm = 0.0
         self._lockup_from_clutch_nm = 0.0
         self._lockup_inertia_nm = 0.0
+        self._lockup_q: InputSideClutchTorque | None = None  # input-side clutch torque in the soft close
         self._lockup_soft_end_s: float | None = None  # elapsed LOCKUP time when the soft close ended
+        self._lockup_soft_rate_nm_s = self.config.lockup_soft_rate_nm_s
         self._slip_ref = 0.0
         self._torque_ref = 0.0
         self._last: TcuOutputs | None = None
@@ -230,6 +258,35 @@ class TcuController:
         # the on-coming clutch never carries more than is put in: T_c,on > T_in would already pull
         # the engine down (start the speed change) against the still-stuck off-going clutch
         return t_in, ratio * min(t_on_end, t_in)
+
+    def _sticks_before_next_cycle(self, slip_rad_s: float) -> bool:
+        """The measured slip and its rate (input-side tracker) reach zero before the next cycle's
+        command acts: the input torque then returns to ``Q`` now, so that it arrives with the stick
+        (waiting for the clutch to be *measured* stuck returned it 10–20 ms late, a dip of up to
+        10 % of a light-load output torque)."""
+        q = self._lockup_q
+        if not self.config.lockup_return_on_predicted_stick or q is None or q.slip_rate_rad_s2 is None:
+            return False
+        return slip_rad_s > 0.0 and slip_rad_s + q.slip_rate_rad_s2 * self.config.ts_s <= 0.0
+
+    def _lockup_return_torque(self, inputs: TcuInputs, clock: float, slip_rad_s: float, stuck: bool) -> None:
+        """Input torque the blend of LOCKUP starts from once the clutch is measured stuck.
+
+        With ``lockup_inertia_measured`` this is the input-side clutch torque ``Q`` of the last
+        sample in which the clutch still slipped (:mod:`tcu_service.control.inputside`): the
+        input torque that keeps the clutch torque, hence the output torque, continuous through
+        the stick whatever the slip rate was. Otherwise the commanded input torque plus the
+        inertia torque of the reference's terminal slip rate (``lockup_inertia_step``)."""
+        q = self._lockup_q
+        measured = inputs.engine_validity.valid and inputs.motor_validity.valid
+        if q is not None and measured and not stuck:
+            q.update(clock, slip_rad_s, inputs.input_torque_nm)
+            return
+        if stuck and q is not None and q.value_nm is not None:
+            self._lockup_from_torque = q.value_nm
+        else:
+            self._lockup_from_torque += self._lockup_inertia_nm
+        self._lockup_q = None
 
     def active_damping_gain(self, gear: int) -> float:
         """Motor damping gain ``K`` (N·m per rad/s of ``ω_o − ω_w``) in ``gear`` (calibration only).
@@ -301,6 +358,16 @@ class TcuController:
             return self.clutch_map.slipping_torque_nm(inputs.clutch_position_mm(clutch),
                                                       self._clutch_slip(inputs, clutch))
         return self._cmd_clutch[clutch]
+
+    def _clutch_torque_on_input(self, inputs: TcuInputs) -> float:
+        """Torque both slipping clutches take from the input side (N·m): the calibrated map at the
+        measured positions, each with the sign of its measured slip (the off-going clutch can slip
+        backwards for a moment after its release, when the engine flares before the speed change)."""
+        total = 0.0
+        for k in (1, 2):
+            slip = self._clutch_slip(inputs, k)
+            total += math.copysign(self._clutch_torque(inputs, k), slip) if slip != 0.0 else 0.0
+        return total
 
     def _observe(self, inputs: TcuInputs) -> float:
         """Run the output-torque observer for this cycle (held while its inputs are invalid)."""
@@ -484,6 +551,9 @@ class TcuController:
             assert plan is not None
             target = inputs.inertia_time_target_s or self.config.default_inertia_time_s
             duration = max(self.config.min_inertia_reference_s, target - self.config.inertia_time_lead_s)
+            # the landing of the product controller (constant-rate tail, input-side torque
+            # measurement, J_in estimate); the PD comparison keeps the paper's landing
+            landing = self.mode.kind == "hinf"
             self.ipc = InertiaPhaseControl(self.cal, plan.from_gear, plan.to_gear, self.mode.kind,
                                            self.ff_error, ts_s=self.config.ts_s, duration_s=duration,
                                            design=self.designs[plan.from_gear],
@@ -495,7 +565,12 @@ class TcuController:
                                            actuator_preview=self.config.inertia_actuator_preview,
                                            fall_fraction=self.config.inertia_fall_fraction,
                                            end_slip_rate_rad_s2=self.config.inertia_end_slip_rate_rad_s2,
-                                           stick_slip_rad_s=self.config.inertia_stick_slip_rad_s)
+                                           stick_slip_rad_s=self.config.inertia_stick_slip_rad_s,
+                                           input_side_landing_rad_s2=self.config.inertia_input_side_landing_rad_s2 if landing else 0.0,
+                                           tail_slip_rad_s=self.config.inertia_tail_slip_rad_s if landing else 0.0,
+                                           inertia_estimate=self.config.inertia_estimate and landing,
+                                           input_side_landing_estimated_rad_s2=self.config.inertia_input_side_landing_estimated_rad_s2,
+                                           final_offset_rad_s=self.config.inertia_final_offset_rad_s if landing else 0.0)
 
         plan = seq.plan
         assert plan is not None
@@ -566,9 +641,13 @@ class TcuController:
         if seq.phase is ShiftPhase.INERTIA_PHASE:
             assert self.ipc is not None
             limit = self._motor_limit(inputs)
+            measured_in = inputs.input_torque_nm if (inputs.engine_validity.valid and inputs.motor_validity.valid) else None
             cmd = self.ipc.step(clock, self._slip(inputs, plan.to_gear), self._torque_est,
                                 inputs.engine_torque_nm + limit, inputs.engine_torque_nm - limit,
-                                self.clutch_map.capacity_nm)
+                                self.clutch_map.capacity_nm, input_torque_meas_nm=measured_in,
+                                input_speed_rad_s=inputs.input_speed_rad_s,
+                                clutch_map_torque_nm=self._clutch_torque_on_input(inputs)
+                                if inputs.clutch_validity.valid else None)
             self._slip_ref = cmd.slip_ref_rad_s
             self._torque_ref = cmd.output_torque_ref_nm
             clutch = {plan.on_shaft: cmd.oncoming_clutch_torque_nm, plan.off_shaft: 0.0}
@@ -590,11 +669,17 @@ class TcuController:
             # terminal rate): it vanishes the instant the clutch sticks, see lockup_inertia_step
             rate = self.ipc.reference.sample(clock - self.ipc.t0).slip_rate_rad_s2 if self.ipc.reference else 0.0
             self._lockup_inertia_nm = max(0.0, -self.cal.input_inertia_kg_m2 * rate) if self.config.lockup_inertia_step else 0.0
+            # the input-side clutch torque Q goes on being measured through the soft close
+            self._lockup_q = self.ipc.input_side if self.config.lockup_inertia_measured else None
             self._lockup_from_mm = positions[plan.on_shaft]
             self._lockup_from_clutch_nm = cmd.oncoming_clutch_torque_nm
             self._lockup_soft_end_s = None if self.config.lockup_soft_rate_nm_s > 0.0 else 0.0
+            # a residual slip above 10 rpm (the reference ended with the slip late) is closed
+            # proportionally faster, so the soft close takes about as long as for 10 rpm
+            self._lockup_soft_rate_nm_s = self.config.lockup_soft_rate_nm_s * max(
+                1.0, abs(self._slip(inputs, plan.to_gear)) / LOCKUP_SLIP_RAD_S)
             if self._lockup_soft_end_s is not None:
-                self._lockup_from_torque += self._lockup_inertia_nm
+                self._lockup_return_torque(inputs, clock, self._slip(inputs, plan.to_gear), stuck=True)
             self.ipc = None
             seq.lockup(clock)
 
@@ -605,14 +690,16 @@ class TcuController:
         clamp_mm = self._position(clamp_t)
         c = self.config
         if self._lockup_soft_end_s is None:
-            soft_nm = self._lockup_from_clutch_nm + c.lockup_soft_rate_nm_s * e
-            if (abs(self._slip(inputs, plan.to_gear)) <= c.lockup_soft_slip_rad_s
+            soft_nm = self._lockup_from_clutch_nm + self._lockup_soft_rate_nm_s * e
+            slip_now = self._slip(inputs, plan.to_gear)
+            if (abs(slip_now) <= c.lockup_soft_slip_rad_s or self._sticks_before_next_cycle(slip_now)
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
                 self._lockup_soft_end_s = e
                 self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
-                self._lockup_from_torque += self._lockup_inertia_nm
+                self._lockup_return_torque(inputs, clock, slip_now, stuck=True)
             else:
                 on_mm = self._position(soft_nm)
+                self._lockup_return_torque(inputs, clock, slip_now, stuck=False)
         if self._lockup_soft_end_s is not None:
             e_c = e - self._lockup_soft_end_s
             a = min(1.0, e_c / timing.lockup_clamp_s) if timing.lockup_clamp_s > 0 else 1.0
