@@ -1,8 +1,11 @@
 """``tcu-diag``: read and clear the TCU's fault memory, identify it, run its clutch test.
 
 Any python-can interface/channel (``--interface``/``--channel``, or python-can's configuration
-``can.rc`` / ``CAN_INTERFACE`` / ``CAN_CHANNEL``). Exit codes: 0 success, 1 the TCU refused the
-request (negative response) or did not answer, 2 bad usage or the bus could not be opened.
+``can.rc`` / ``CAN_INTERFACE`` / ``CAN_CHANNEL``). Exit codes as in every program of the project
+(:func:`hevcan.cliutil.run_main`): 0 success, 1 the TCU refused the request (negative response)
+or did not answer, 2 bad usage, 3 the bus could not be opened, 130 Ctrl-C. Importing this module
+is light (standard library and :mod:`hevcan.cliutil` only): python-can, udsoncan and the DBC are
+loaded inside the command, where a Ctrl-C is one line.
 """
 
 from __future__ import annotations
@@ -10,17 +13,17 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import udsoncan
-from udsoncan import exceptions as uds_exc
+from hevcan.cliutil import EXIT_FAILED, EXIT_OK, CliError, UsageError
 
-from hevcan.busfactory import BusOpenError, open_bus
-from hevcan.codec import CanCodec
-from hevcan.diag import ids
-from hevcan.diag.transport import IsoTpConfig
-from tcu_diag.client import DiagClient, unlock
+if TYPE_CHECKING:
+    import udsoncan.client
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_BUS = 0, 1, 2, 3  # as in hevcan.cliutil
+    from hevcan.codec import CanCodec
+
+PROG = "tcu-diag"
 PHASES = ("FIXED_GEAR", "PRESELECT", "TORQUE_PHASE", "INERTIA_PHASE", "LOCKUP", "SAFE_STATE")
 
 
@@ -39,6 +42,8 @@ def _byte(text: str) -> int:
 
 
 def _did(text: str) -> int:
+    from hevcan.diag import ids
+
     value = _int(text if text.lower().startswith("0x") else "0x" + text)
     if value not in ids.DID_CODECS:
         known = ", ".join(f"{d:04X} ({ids.DID_NAMES[d]})" for d in ids.READABLE_DIDS)
@@ -47,6 +52,8 @@ def _did(text: str) -> int:
 
 
 def _dtc(text: str) -> int:
+    from hevcan.diag import ids
+
     try:
         return ids.parse_dtc(text)
     except ValueError as exc:
@@ -56,7 +63,7 @@ def _dtc(text: str) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from hevcan.cliutil import EXIT_CODES_EPILOG
 
-    p = argparse.ArgumentParser(prog="tcu-diag", description="Workshop tester for the HEV DCT TCU "
+    p = argparse.ArgumentParser(prog=PROG, description="Workshop tester for the HEV DCT TCU "
                                                               "(UDS over ISO-TP, request 0x7E1 → response 0x7E9)",
                                 epilog=EXIT_CODES_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--interface", help="python-can interface (default: python-can configuration / CAN_INTERFACE)")
@@ -93,10 +100,14 @@ def _table(rows: list[tuple[str, ...]], header: tuple[str, ...]) -> str:
 
 
 def _status_text(status: int) -> str:
+    from hevcan.diag import ids
+
     return " ".join(n for i, n in enumerate(ids.SHORT_STATUS) if status >> i & 1) or "-"
 
 
 def _fmt(did: int, value) -> str:
+    from hevcan.diag import ids
+
     if isinstance(value, dict):
         if did in (ids.DID_GEAR_STATE, ids.DID_SNAP_GEAR):
             ph = int(value["shift_phase"])
@@ -126,6 +137,8 @@ def _trigger_text(codec: CanCodec, v: dict) -> str:
 
 
 def _dtc_rows(dtcs) -> list[tuple[str, ...]]:
+    from hevcan.diag import ids
+
     rows = []
     for dtc in dtcs:
         d = ids.DTC_BY_CODE.get(dtc.id)
@@ -136,6 +149,10 @@ def _dtc_rows(dtcs) -> list[tuple[str, ...]]:
 
 
 def run(args: argparse.Namespace, client: udsoncan.client.Client, out) -> int:
+    from hevcan.codec import CanCodec
+    from hevcan.diag import ids
+    from tcu_diag.client import unlock
+
     codec = CanCodec()
     if args.command == "info":
         rows = []
@@ -187,8 +204,7 @@ def run(args: argparse.Namespace, client: udsoncan.client.Client, out) -> int:
             break
         client.tester_present()
     if result is None or result.status == ids.RoutineStatus.RUNNING:
-        print("tcu-diag: error: the clutch test did not finish within 10 s", file=sys.stderr)
-        return EXIT_FAILED
+        raise CliError("the clutch test did not finish within 10 s")
     rows = [("status", ids.RoutineStatus.NAMES.get(result.status, str(result.status))),
             ("clutch", str(result.clutch)), ("peak position", f"{result.peak_mm:.3f} mm"),
             ("final position", f"{result.final_mm:.3f} mm"), ("duration", f"{result.duration_s:.3f} s")]
@@ -198,40 +214,53 @@ def run(args: argparse.Namespace, client: udsoncan.client.Client, out) -> int:
     return EXIT_OK if result.status == ids.RoutineStatus.COMPLETED else EXIT_FAILED
 
 
-def main(argv: list[str] | None = None, out=None) -> int:
-    out = out if out is not None else sys.stdout
+def _main(argv: Sequence[str] | None, out) -> int:
     args = build_parser().parse_args(argv)
+    from hevcan.cliutil import import_deferring_interrupts
+
+    # python-can may import asammdf, which swallows a Ctrl-C in its imports
+    import_deferring_interrupts("can", "udsoncan")
+    from udsoncan import exceptions as uds_exc
+
+    from hevcan.busfactory import open_bus
+    from hevcan.diag import ids
+    from hevcan.diag.transport import IsoTpConfig
+    from tcu_diag.client import DiagClient
+
     try:
         config = IsoTpConfig.from_dbc(padding=args.padding, stmin_ms=args.stmin, block_size=args.block_size)
     except ValueError as exc:
-        print(f"tcu-diag: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError(str(exc)) from None
     if not args.timeout > 0:
-        print("tcu-diag: error: --timeout must be > 0", file=sys.stderr)
-        return EXIT_USAGE
-    try:
-        bus = open_bus(args.interface, args.channel)
-    except BusOpenError as exc:
-        print(f"tcu-diag: error: {exc}", file=sys.stderr)
-        return EXIT_BUS  # the same code as every program of the project (hevcan.cliutil)
+        raise UsageError("--timeout must be > 0")
+    bus = open_bus(args.interface, args.channel)  # BusOpenError: exit 3 (run_main)
     secret = args.secret.encode("utf-8") if args.secret else ids.DEFAULT_SECRET
     try:
         with DiagClient(bus, config, timeout_s=args.timeout, secret=secret) as client:
             return run(args, client, out)
     except uds_exc.TimeoutException:
-        print(f"tcu-diag: error: no response from the TCU within {args.timeout:g} s (P2; 5.5 s after a "
-              f"responsePending) on {bus.channel_info}: tried {config.describe()}", file=sys.stderr)
-        return EXIT_FAILED
+        raise CliError(f"no response from the TCU within {args.timeout:g} s (P2; 5.5 s after a "
+                       f"responsePending) on {bus.channel_info}: tried {config.describe()}") from None
     except uds_exc.NegativeResponseException as exc:
         r = exc.response
-        print(f"tcu-diag: error: the TCU refused {r.service.get_name()}: NRC 0x{r.code:02X} {r.code_name}",
-              file=sys.stderr)
-        return EXIT_FAILED
+        raise CliError(f"the TCU refused {r.service.get_name()}: NRC 0x{r.code:02X} {r.code_name}") from None
     except (uds_exc.InvalidResponseException, uds_exc.UnexpectedResponseException) as exc:
-        print(f"tcu-diag: error: unexpected answer from the TCU: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+        raise CliError(f"unexpected answer from the TCU: {exc}") from None
     finally:
         bus.shutdown()
+
+
+def main(argv: Sequence[str] | None = None, out=None) -> int:
+    """``tcu-diag``: :func:`_main` under :func:`hevcan.cliutil.run_main` (exit codes, one-line
+    errors, Ctrl-C → 130); ``out`` receives the tables (default stdout)."""
+    try:  # even these small imports sit inside the Ctrl-C handling
+        from hevcan.cliutil import run_main
+        from hevcan.errors import BusOpenError
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    return run_main(PROG, lambda a: _main(a, out if out is not None else sys.stdout), argv,
+                    bus_errors=(BusOpenError,))
 
 
 if __name__ == "__main__":  # pragma: no cover
