@@ -23,9 +23,13 @@
   on exit. It lets a benchmark separate the TCU's own timing (ticker lateness, send path, GC)
   from what a receiver sees.
 * Diagnostics (``node.diag``, :class:`tcu_service.diag.hook.DiagHook`): attached before the
-  Notifier runs (no frame reaches it earlier); ISO-TP frames are handled and answered in the loop thread between ticks (never
-  inside one), every response frame is noted as an own frame (echo discount) and logged; on exit
-  the hook is closed after the safe-state frames (its store writes are flushed, bounded).
+  Notifier runs (no frame reaches it earlier). A received request frame is only queued; ISO-TP,
+  UDS and the response frames run in :class:`tcu_service.diag.slots.TickSlots` — right after a
+  tick's frames are sent, or later while the next deadline (the ticker's) is at least 2 ms
+  away, within 3 ms of diagnostic work per period — so no diagnostic work runs when a tick is
+  due. Every response frame is noted as an own frame (echo discount) and logged; on exit the
+  hook is closed after the safe-state frames (its store writes are flushed, bounded) and the
+  exit line reports the diagnostic work (units, duration p99/max, units overlapping a tick).
 * SIGINT/SIGTERM (or ``--duration``): the SAFE_STATE frames are sent first, then the Notifier
   is stopped, then the bus shut down; exit 0. A bus failing while running (receive error, or
   sending failing for ``fatal_send_errors`` consecutive cycles) ends with a clear message, exit 1;
@@ -36,6 +40,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import math
 import os
 import signal
 import sys
@@ -214,6 +219,15 @@ def _sched_note() -> str:
     return ""
 
 
+def _diag_note(node: TcuNode) -> str:
+    slots = getattr(getattr(node, "diag", None), "slots", None)
+    if slots is None or not slots.units:
+        return ""
+    w = slots.summary()
+    return (f", diagnostic work {w['units']} units p99 {w['work_p99_ms']:.3f} max {w['work_max_ms']:.3f} ms "
+            f"({w['deferred']} deferred to after a tick, {w['overlaps']} overlapping a tick)")
+
+
 def _writer(path: str | None) -> can.Listener | None:
     if not path:
         return None
@@ -315,6 +329,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         return True
 
     consecutive_failed = [0]
+    diag_after_tick: Callable[[], None] | None = None
 
     def on_tick(tick: Tick) -> None:
         try:
@@ -342,6 +357,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         if tlog is not None:
             tlog.mark("stepped", time.monotonic())
         ok = send_all(frames, t)
+        if diag_after_tick is not None:  # --- diagnostics: their slot opens once the frames are out
+            diag_after_tick()
         stats.cycles += 1
         consecutive_failed[0] = 0 if ok else consecutive_failed[0] + 1
         if consecutive_failed[0] >= fatal_send_errors:
@@ -381,7 +398,9 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
                     f.timestamp = time.time()
                     writer.on_message_received(f)
 
-            node.diag.attach(loop, diag_send, lambda: loop.time() - t0)
+            node.diag.attach(loop, diag_send, lambda: loop.time() - t0,
+                             next_tick_s=lambda: ticker.next_deadline_s() if ticker is not None else math.inf)
+            diag_after_tick = node.diag.after_tick
         if install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 try:
@@ -463,5 +482,5 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     print(f"tcu-service: stopped after {stats.cycles} cycles, {stats.overruns} overruns, "
           f"{stats.send_errors} send errors, {stats.frames_sent} frames sent, {stats.rx_frames} received "
           f"({rx.e2e_errors} E2E errors, {rx.format_errors} in another format than the DBC's ignored), "
-          f"{lat_text}; safe-state frames sent", file=out, flush=True)
+          f"{lat_text}{_diag_note(node)}; safe-state frames sent", file=out, flush=True)
     return EXIT_OK

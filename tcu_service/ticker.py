@@ -150,6 +150,7 @@ class Ticker:
         self._fd: int | None = None
         self._handle: asyncio.TimerHandle | None = None
         self._running = False
+        self._next_deadline_s = math.inf
 
     # ------------------------------------------------------------------ control
     def start(self, t0: float | None = None) -> None:
@@ -159,6 +160,7 @@ class Ticker:
         self.t0 = self.loop.time() + self.period_s if t0 is None else float(t0)
         self.index = 0
         self._running = True
+        self._next_deadline_s = self.t0
         if self.mode == "timerfd":
             self._fd = _timerfd_create()
             _timerfd_arm(self._fd, self.t0, self.period_s)
@@ -168,6 +170,7 @@ class Ticker:
 
     def stop(self) -> None:
         self._running = False
+        self._next_deadline_s = math.inf
         if self._handle is not None:
             self._handle.cancel()
             self._handle = None
@@ -185,11 +188,18 @@ class Ticker:
     def deadline(self, index: int) -> float:
         return self.t0 + index * self.period_s
 
+    def next_deadline_s(self) -> float:
+        """The deadline of the next tick (monotonic clock; ``inf`` when stopped). During a tick's
+        callback it is already the following one: work scheduled from there (diagnostics,
+        :class:`tcu_service.diag.slots.TickSlots`) knows how much time it has."""
+        return self._next_deadline_s
+
     # ------------------------------------------------------------------ back-ends
     def _fire(self, now: float, missed: int) -> None:
         self.ticks += 1
         self.missed += missed
         tick = Tick(self.index, self.deadline(self.index), now, missed)
+        self._next_deadline_s = self.deadline(self.index + 1)
         self.callback(tick)
 
     def _on_timerfd(self) -> None:

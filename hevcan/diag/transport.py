@@ -9,8 +9,10 @@ functional requests on 0x7DF; the TCU answers both on 0x7E9. The IDs are read fr
 * :class:`AsyncIsoTp` — the server side: ``can-isotp``'s :class:`isotp.TransportLayerLogic`
   (the state machine, no threads) fed with frames by the owner of the bus (the TCU's Notifier
   callback) and pumped by ``loop.call_later`` while a transfer needs it (consecutive frames paced
-  by the peer's STmin, flow-control time-outs). Every callback is short and non-blocking: it
-  runs between two 10 ms ticks, never inside one.
+  by the peer's STmin, flow-control time-outs). A received frame is only queued; the state
+  machine, the request handler and the response frames run as one unit of work handed to
+  ``run_soon`` — the TCU passes :meth:`tcu_service.diag.slots.TickSlots.submit`, which runs it
+  only where it cannot delay a 10 ms tick.
 * :func:`client_stack` — the tester side: ``isotp.NotifierBasedCanStack`` (its own threads) on
   a bus the caller owns, for udsoncan's ``PythonIsoTpConnection``.
 """
@@ -145,12 +147,17 @@ class AsyncIsoTp:
     send : sends one CAN frame now (the owner's ``bus.send``; may raise ``can.CanError``/``OSError``).
     on_request : ``on_request(payload, functional)`` for every complete request.
     on_error : ISO-TP protocol errors (time-outs, unexpected frames); default: counted only.
+    run_soon : ``run_soon(fn)`` runs the unit of work ``fn`` (state machine over the queued
+        frames, requests, response frames) when the owner allows; default: at once.
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, config: IsoTpConfig, send: Callable[[can.Message], None],
                  on_request: Callable[[bytes, bool], None],
-                 on_error: Callable[[Exception], None] | None = None) -> None:
+                 on_error: Callable[[Exception], None] | None = None,
+                 run_soon: Callable[[Callable[[], None]], None] | None = None) -> None:
         self.loop = loop
+        self._run_soon = run_soon if run_soon is not None else (lambda fn: fn())
+        self._work_queued = False
         self.config = config
         self.on_request = on_request
         self.errors = 0
@@ -183,27 +190,42 @@ class AsyncIsoTp:
         if self._closed or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             return
         if msg.arbitration_id == self.config.request_id:
-            link, functional = self.physical, False
+            link = self.physical
         elif msg.arbitration_id == self.config.functional_id:
-            link, functional = self.functional, True
+            link = self.functional
         else:
             return
         link.inbox.append(from_can(msg))
-        self._run(link, functional)
+        self._request_work()
 
-    def _run(self, link: _Link, functional: bool) -> None:
-        for payload in link.process():
-            self.on_request(payload, functional)
+    def _request_work(self) -> None:
+        """One unit of work (:meth:`_work`) queued with ``run_soon``, at most one at a time."""
+        if self._closed or self._work_queued:
+            return
+        self._work_queued = True
+        self._run_soon(self._work)
+
+    def _work(self) -> None:
+        self._work_queued = False
+        if self._closed:
+            return
+        for link, functional in ((self.physical, False), (self.functional, True)):
+            for payload in link.process():
+                self.on_request(payload, functional)
         self._schedule()
 
     def send(self, payload: bytes) -> None:
-        """Queue a response (single or multi-frame) on the response ID and start sending."""
+        """Queue a response (single or multi-frame) on the response ID and start sending (call it
+        from ``on_request``, i.e. inside a unit of work, or from a unit of work of the owner's)."""
         if self._closed:
             return
         self.physical.logic.send(payload)
-        self._run(self.physical, False)
+        for request in self.physical.process():
+            self.on_request(request, False)
+        self._schedule()
 
     def _schedule(self) -> None:
+        """While a transfer runs: the next unit when the state machine needs it (STmin, time-outs)."""
         if self._closed:
             return
         busy = self.physical.busy() or self.functional.busy()
@@ -217,13 +239,7 @@ class AsyncIsoTp:
 
     def _pump(self) -> None:
         self._timer = None
-        for link, functional in ((self.physical, False), (self.functional, True)):
-            self._run_quiet(link, functional)
-        self._schedule()
-
-    def _run_quiet(self, link: _Link, functional: bool) -> None:
-        for payload in link.process():
-            self.on_request(payload, functional)
+        self._request_work()
 
     def close(self) -> None:
         self._closed = True

@@ -37,6 +37,7 @@ from hevcan.supervision import FrameVerdict
 from tcu_service.diag import store as store_mod
 from tcu_service.diag.memory import FaultMemory
 from tcu_service.diag.server import Pending, UdsServer
+from tcu_service.diag.slots import TickSlots
 from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
 
 #: lost-communication tests start this long into an operation cycle (or once the message was valid)
@@ -51,6 +52,8 @@ RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
 _SENDER_VALIDITY = (("hcu", "hcu_validity"), ("ems", "engine_validity"), ("mcu", "motor_validity"),
                     ("esc", "wheels_validity"), ("cas", "clutch_validity"), ("tss", "shafts_validity"))
+#: (lost key, E2E key, TcuInputs attribute) per sender, built once (no string formatting per cycle)
+_SENDER_TESTS = tuple((f"lost_{k}", f"e2e_{k}", attr) for k, attr in _SENDER_VALIDITY)
 
 
 def software_version() -> str:
@@ -261,17 +264,17 @@ class TestState:
 def evaluate_tests(node, inputs: TcuInputs, out: TcuOutputs, t_cycle_s: float, prev: TestState) -> dict[str, bool | None]:
     """One result per DTC key for this cycle (``None`` = not tested); see docs/DIAGNOSTICS.md."""
     res: dict[str, bool | None] = {}
-    for key, attr in _SENDER_VALIDITY:
+    for lost_key, e2e_key, attr in _SENDER_TESTS:
         v = getattr(inputs, attr)
         if v.valid:
-            res[f"lost_{key}"] = False
-            res[f"e2e_{key}"] = False
+            res[lost_key] = False
+            res[e2e_key] = False
         else:
             # lost: no good frame for the ladder's 100 ms (a 30 ms INVALID blip is not a loss)
             tested = v.ever_valid or t_cycle_s >= STARTUP_GRACE_S
             lost = v.stale_s >= LOST_AFTER_S and not v.e2e_fault
-            res[f"lost_{key}"] = True if tested and lost else None
-            res[f"e2e_{key}"] = True if v.e2e_fault else None
+            res[lost_key] = True if tested and lost else None
+            res[e2e_key] = True if v.e2e_fault else None
     ladder = node.ladder
     res["intrusion"] = ladder.intrusions > prev.intrusions
     res["send_error"] = ladder.send_errors > prev.send_errors if ladder.consecutive_send_errors else False
@@ -364,6 +367,7 @@ class DiagHook:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._clock: Callable[[], float] | None = None
         self._pending_timers: list[asyncio.TimerHandle] = []
+        self.slots: TickSlots | None = None
         self.responses_sent = 0
         self.pending_sent = 0
         self.server_errors = 0
@@ -517,14 +521,15 @@ class DiagHook:
         revision = self.memory.revision
         if self._events:
             self._apply_events(t_s)
-        for key, failed in evaluate_tests(node, inputs, out, t_s - self.t_start_s, self.tests).items():
-            if failed is not None:
-                self.memory.report(key, failed, lambda d: self._freeze(d, t_s))
+        self.memory.report_many(evaluate_tests(node, inputs, out, t_s - self.t_start_s, self.tests),
+                                lambda d: self._freeze(d, t_s))
         power = self.thermal.step(inputs, out, dt)
         if self.meter.step(inputs, out, t_s, dt, power[1] + power[2]):
             self.memory.revision += 1
         if self.memory.revision != revision:
             self._save()
+        if out.dtc_event_count == self.memory.events:
+            return out
         return replace(out, dtc_event_count=self.memory.events)
 
     def _freeze(self, d: ids.DtcDef, t_s: float) -> dict[int, dict]:
@@ -560,11 +565,24 @@ class DiagHook:
 
     # ------------------------------------------------------------------ asyncio side
     def attach(self, loop: asyncio.AbstractEventLoop, send: Callable[[can.Message], None],
-               clock: Callable[[], float]) -> None:
-        """Start answering on the bus: ``send`` one frame now, ``clock`` = the node's time."""
+               clock: Callable[[], float], next_tick_s: Callable[[], float] | None = None) -> None:
+        """Start answering on the bus: ``send`` one frame now, ``clock`` = the node's time.
+
+        ``next_tick_s`` (the ticker's next deadline, monotonic clock): every piece of diagnostic
+        work then runs in :class:`~tcu_service.diag.slots.TickSlots` (never when a tick is due;
+        the shell calls :meth:`after_tick` once a tick's frames are sent). Without it the work
+        runs where it arises (frame reception, timers).
+        """
         self._loop = loop
         self._clock = clock
-        self.transport = AsyncIsoTp(loop, self.isotp_config, send, self._on_request)
+        self.slots = TickSlots(loop, next_tick_s) if next_tick_s is not None else None
+        self.transport = AsyncIsoTp(loop, self.isotp_config, send, self._on_request,
+                                    run_soon=self.slots.submit if self.slots is not None else None)
+
+    def after_tick(self) -> None:
+        """A tick's frames are sent: the slot for the queued diagnostic work (:class:`TickSlots`)."""
+        if self.slots is not None:
+            self.slots.after_tick()
 
     def _on_request(self, payload: bytes, functional: bool) -> None:
         assert self._clock is not None and self.transport is not None
@@ -596,6 +614,12 @@ class DiagHook:
         now = loop.time()
         since = now if since is None else since
 
+        def due() -> None:  # timer → a unit of diagnostic work in the next slot
+            if self.slots is not None:
+                self.slots.submit(check)
+            else:
+                check()
+
         def check() -> None:
             if pending.ready():
                 self._respond(pending.response)
@@ -609,7 +633,7 @@ class DiagHook:
                 self._wait(pending, sid, since=since)
 
         self._pending_timers = [h for h in self._pending_timers if not h.cancelled()]
-        self._pending_timers.append(loop.call_later(PENDING_AFTER_S if first else 0.002, check))
+        self._pending_timers.append(loop.call_later(PENDING_AFTER_S if first else 0.002, due))
 
     def close(self) -> None:
         """Stop answering, write what is pending (bounded)."""
@@ -617,6 +641,8 @@ class DiagHook:
             h.cancel()
         if self.transport is not None:
             self.transport.close()
+        if self.slots is not None:
+            self.slots.close()
         self.writer.close()
 
 

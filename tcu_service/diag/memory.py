@@ -37,6 +37,7 @@ from hevcan.diag.ids import DTCS, DtcDef
 
 TF, TFTOC, PDTC, CDTC, TNCSLC, TFSLC, TNCTOC, WIR = (1 << i for i in range(8))
 CLEARED_STATUS = TNCSLC | TNCTOC
+_FAILED_SETTLED = TF | TFTOC | PDTC | TFSLC | CDTC  # a failure changes none of these once all are set
 AGEING_CYCLES = 40
 WARNING_HEAL_CYCLES = 3
 SCHEMA = 1
@@ -141,6 +142,29 @@ class FaultMemory:
         changed = status != before or snap_taken
         if changed:
             self.revision += 1
+        return changed
+
+    def report_many(self, results: Mapping[str, bool | None],
+                    snapshot: Callable[[DtcDef], dict[int, dict]] | None = None) -> bool:
+        """One cycle's test results (key → result) at once; the same as :meth:`report` for each,
+        but a result that cannot change anything (a settled DTC: passed again with its counter
+        at 0, or failed again with everything already set) costs only a status check."""
+        changed = False
+        by_key, records = self.by_key, self.records
+        for key, failed in results.items():
+            if failed is None:
+                continue
+            d = by_key[key]
+            r = records[d.code]
+            st = r.status
+            if failed:
+                if (r.fdc >= d.confirm_cycles and st & _FAILED_SETTLED == _FAILED_SETTLED
+                        and not st & (TNCSLC | TNCTOC) and (st & WIR or not d.warning)
+                        and not r.ageing and not r.healed):
+                    continue
+            elif not r.fdc and not st & (TF | TNCSLC | TNCTOC):
+                continue
+            changed = self.report(key, failed, snapshot) or changed
         return changed
 
     def clear(self) -> None:

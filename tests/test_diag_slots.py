@@ -1,0 +1,121 @@
+"""Diagnostic work vs the 10 ms tick: :class:`tcu_service.diag.slots.TickSlots` (work only where
+it cannot delay a tick), the cheap per-cycle path of the fault memory (``report_many`` ≡
+``report``) and the ticker's next deadline."""
+
+from __future__ import annotations
+
+import asyncio
+import random
+import time
+
+import pytest
+
+from hevcan.diag import ids
+from tcu_service.diag.memory import FaultMemory
+from tcu_service.diag.slots import BUDGET_S, GUARD_S, TickSlots, slot_open
+from tcu_service.ticker import Ticker, timerfd_available
+
+
+def test_slot_open_needs_the_guard_before_the_tick_and_budget_left() -> None:
+    assert slot_open(0.009, 0.0)
+    assert slot_open(GUARD_S, 0.0)
+    assert not slot_open(GUARD_S - 1e-6, 0.0)
+    assert not slot_open(-0.001, 0.0)  # the tick is due / late
+    assert not slot_open(0.009, BUDGET_S)
+
+
+def test_report_many_is_report_for_every_result() -> None:
+    rng = random.Random(7)
+    a, b = FaultMemory(), FaultMemory()
+    keys = [d.key for d in ids.DTCS]
+    snap = {ids.DID_SNAP_SPEED: {"vehicle_speed_kmh": 1.0}}
+    for cycle in range(30):
+        for _ in range(rng.randrange(1, 120)):
+            # runs of the same result per key (steady states) with changes in between
+            results = {k: rng.choice((True, False, None)) if rng.random() < 0.1 else
+                       (True if k.startswith("lost") and cycle % 3 == 0 else False) for k in keys}
+            changed_a = False
+            for k, r in results.items():
+                changed_a = a.report(k, r, lambda d: dict(snap)) or changed_a
+            assert b.report_many(results, lambda d: dict(snap)) == changed_a
+            assert a.revision == b.revision and a.events == b.events
+        if cycle % 10 == 9:
+            a.clear()
+            b.clear()
+        a.start_operation_cycle()
+        b.start_operation_cycle()
+        assert a.to_json() == b.to_json()
+        assert [r.fdc for r in a.records.values()] == [r.fdc for r in b.records.values()]
+
+
+class _Clock:
+    def __init__(self, until_s: float) -> None:
+        self.deadline = time.monotonic() + until_s
+
+    def __call__(self) -> float:
+        return self.deadline
+
+
+@pytest.mark.asyncio
+async def test_work_waits_for_the_slot_after_the_tick_when_the_tick_is_near() -> None:
+    loop = asyncio.get_running_loop()
+    near = _Clock(GUARD_S / 2)  # inside the guard window
+    slots = TickSlots(loop, near)
+    ran: list[str] = []
+    slots.submit(lambda: ran.append("a"))
+    slots.submit(lambda: ran.append("b"))
+    await asyncio.sleep(0.005)
+    assert ran == [] and slots.deferred == 2 and slots.pending() == 2
+    near.deadline = time.monotonic() + 0.009  # the tick ran: the next one is a period away
+    slots.after_tick()
+    for _ in range(10):
+        await asyncio.sleep(0)
+    assert ran == ["a", "b"] and slots.pending() == 0 and slots.overlaps == 0 and slots.units == 2
+
+
+@pytest.mark.asyncio
+async def test_budget_per_period_defers_the_rest_to_the_next_tick() -> None:
+    loop = asyncio.get_running_loop()
+    clock = _Clock(0.009)
+    slots = TickSlots(loop, clock, budget_s=0.002)
+
+    def busy() -> None:
+        end = time.monotonic() + 0.0015
+        while time.monotonic() < end:
+            pass
+
+    for _ in range(3):
+        slots.submit(busy)
+    for _ in range(10):
+        await asyncio.sleep(0)
+    assert slots.units == 2 and slots.pending() == 1  # 2 × 1.5 ms used the 2 ms budget
+    slots.after_tick()
+    for _ in range(10):
+        await asyncio.sleep(0)
+    assert slots.units == 3 and slots.pending() == 0
+
+
+@pytest.mark.asyncio
+async def test_ticker_next_deadline_is_the_following_tick_during_the_callback() -> None:
+    loop = asyncio.get_running_loop()
+    seen: list[tuple[float, float]] = []
+    ticker: Ticker
+
+    def on_tick(tick) -> None:
+        seen.append((tick.deadline_s, ticker.next_deadline_s()))
+        if len(seen) >= 3:
+            ticker.stop()
+
+    for mode in ("call_at", "timerfd") if timerfd_available() else ("call_at",):
+        seen.clear()
+        ticker = Ticker(loop, 0.01, on_tick, mode=mode)
+        ticker.start()
+        assert ticker.next_deadline_s() == ticker.t0
+        for _ in range(100):
+            if not ticker.running:
+                break
+            await asyncio.sleep(0.01)
+        assert len(seen) >= 3, mode
+        for deadline, nxt in seen:
+            assert nxt == pytest.approx(deadline + 0.01), mode
+        assert ticker.next_deadline_s() == float("inf")
