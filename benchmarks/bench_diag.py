@@ -16,7 +16,14 @@ another machine or process, where only the bus traffic and the server's work rem
 (a udsoncan loop, same requests, back to back) over ``udp_multicast`` inside a private network
 namespace (:func:`tcu_bench.netns.netns_command`). Each phase is one ``tcu-service run
 --duration S`` (no rest bus: the 10 ms tick runs all the same); its exit line reports the tick
-lateness p50/p99/max; phases alternate without and with the tester.
+lateness p50/p99/max and the diagnostic work (units, duration, units overlapping a tick). Four
+phases per round: ``idle``; ``tester``; ``burn_matched`` — a CPU-burning dummy process that takes
+the same CPU share as the tester did (busy a fraction of every 2 ms), but sends nothing; and
+``burn_full`` — a ``while True: pass`` process. The load process starts (imports done) before the
+TCU, so it is there for the whole run. If the tester phase is as late as the matched dummy, the
+lateness comes from the CPU the tester process takes on a shared host, not from the TCU's
+diagnostic handling. ``summary``: medians over the rounds, ratios to idle (target: tester p99 and
+max within 10 % of idle) and tester / matched dummy.
 
 Usage::
 
@@ -151,60 +158,153 @@ async def main(args: argparse.Namespace) -> dict:
 
 
 TESTER_LOOP = r"""
-import sys, time, can
+import signal, sys, time, can
 from hevcan.diag import ids
 from tcu_diag.client import DiagClient
-group, seconds = sys.argv[1], float(sys.argv[2])
+group = sys.argv[1]
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 bus = can.Bus(interface="udp_multicast", channel=group)
 n = errors = 0
-deadline = time.monotonic() + seconds
 with DiagClient(bus, timeout_s=1.0) as c:
-    while time.monotonic() < deadline:
+    print("READY", flush=True)
+    w0, c0 = time.monotonic(), time.process_time()
+    while not stop:
         try:
             c.read_data_by_identifier(list(ids.IDENTIFICATION_DIDS)); c.get_supported_dtc()
             c.get_dtc_by_status_mask(0x2F); c.tester_present(); n += 4
         except Exception:
-            errors += 1
+            errors += 1  # no TCU yet (it starts after this READY) or a late answer on a loaded host
+    wall, cpu = time.monotonic() - w0, time.process_time() - c0
 bus.shutdown()
-print(f"TESTER {n} {errors}")
+print(f"TESTER {n} {errors} {cpu:.3f} {wall:.3f}", flush=True)
+"""
+
+#: a CPU-burning dummy: busy for ``fraction`` of every 2 ms, asleep the rest (1.0: ``while True``)
+BURNER = r"""
+import signal, sys, time
+fraction = float(sys.argv[1])
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print("READY", flush=True)
+w0, c0 = time.monotonic(), time.process_time()
+while not stop:
+    t = time.monotonic()
+    end = t + 0.002 * fraction
+    while time.monotonic() < end:
+        pass
+    if fraction < 1.0:
+        time.sleep(max(0.0, t + 0.002 - time.monotonic()))
+print(f"BURNER {time.process_time() - c0:.3f} {time.monotonic() - w0:.3f}", flush=True)
 """
 
 DRIVER = r"""
-import re, subprocess, sys, time, json, os, signal, tempfile
-group, phase_s, rounds, tester_code = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+import json, os, re, resource, signal, subprocess, sys, tempfile, time
+group, phase_s, rounds, tester_code, burner_code = (sys.argv[1], float(sys.argv[2]), int(sys.argv[3]),
+                                                    sys.argv[4], sys.argv[5])
 store = os.path.join(tempfile.mkdtemp(), "dtc.json")
-res = {"idle": [], "tester": []}
-for _ in range(rounds):
-    for name in ("idle", "tester"):
+PHASES = ("idle", "tester", "burn_matched", "burn_full")
+res = {p: [] for p in PHASES}
+tester_fraction = [0.5]  # CPU share of the last tester phase (the matched burner copies it)
+
+def load_proc(name):
+    if name == "tester":
+        argv = [sys.executable, "-c", tester_code, group]
+    elif name == "burn_matched":
+        argv = [sys.executable, "-c", burner_code, f"{min(1.0, tester_fraction[0]):.3f}"]
+    elif name == "burn_full":
+        argv = [sys.executable, "-c", burner_code, "1.0"]
+    else:
+        return None
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    line, deadline = "", time.monotonic() + 120
+    while "READY" not in line and proc.poll() is None and time.monotonic() < deadline:
+        line = proc.stdout.readline()  # imports done: the load is there before the TCU starts
+    return proc
+
+def finish(proc):
+    if proc is None:
+        return ""
+    os.kill(proc.pid, signal.SIGTERM)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGKILL); out, _ = proc.communicate()
+    return out.strip().splitlines()[-1] if out.strip() else ""
+
+for r in range(rounds):
+    order = PHASES if r % 2 == 0 else ("idle", "burn_full", "tester", "burn_matched")
+    for name in order:
+        load = load_proc(name)
+        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.monotonic()
         tcu = subprocess.Popen([sys.executable, "-m", "tcu_service", "run", "--interface", "udp_multicast",
-                                "--channel", group, "--dtc-store", store, "--duration", str(phase_s + 4)],
+                                "--channel", group, "--dtc-store", store, "--duration", str(phase_s)],
                                stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
-        line = ""
-        while "running on" not in line and tcu.poll() is None:
-            line = tcu.stderr.readline()
-        tester = None
-        if name == "tester":
-            tester = subprocess.Popen([sys.executable, "-c", tester_code, group, str(phase_s + 8)],
-                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             _, err = tcu.communicate(timeout=phase_s + 120)
         except subprocess.TimeoutExpired:
             os.kill(tcu.pid, signal.SIGKILL); _, err = tcu.communicate()
-        entry = {"line": err.strip().splitlines()[-1] if err.strip() else ""}
+        ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        entry = {"round": r, "line": err.strip().splitlines()[-1] if err.strip() else "",
+                 "tcu_cpu_s": round(ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime, 3),
+                 "tcu_wall_s": round(time.monotonic() - t0, 3)}
         m = re.search(r"p50 ([0-9.]+) p99 ([0-9.]+) max ([0-9.]+) ms", entry["line"])
         m2 = re.search(r"(\d+) overruns", entry["line"])
+        m3 = re.search(r"diagnostic work (\d+) units p99 ([0-9.]+) max ([0-9.]+) ms \((\d+) deferred to after a "
+                       r"tick, (\d+) overlapping", entry["line"])
         if m:
             entry.update(p50_ms=float(m.group(1)), p99_ms=float(m.group(2)), max_ms=float(m.group(3)),
                          overruns=int(m2.group(1)) if m2 else None)
-        if tester is not None:
-            try:
-                out, _ = tester.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                os.kill(tester.pid, signal.SIGKILL); out, _ = tester.communicate()
-            entry["tester"] = out.strip()
+        if m3:
+            entry["diag_work"] = {"units": int(m3.group(1)), "p99_ms": float(m3.group(2)),
+                                  "max_ms": float(m3.group(3)), "deferred": int(m3.group(4)),
+                                  "overlapping_a_tick": int(m3.group(5))}
+        last = finish(load)
+        if last.startswith("TESTER"):
+            n, errors, cpu, wall = last.split()[1:]
+            entry["tester"] = {"requests": int(n), "errors": int(errors), "cpu_fraction": float(cpu) / float(wall),
+                               "requests_per_s": int(n) / float(wall)}
+            tester_fraction[0] = float(cpu) / float(wall)
+        elif last.startswith("BURNER"):
+            cpu, wall = last.split()[1:]
+            entry["burner_cpu_fraction"] = float(cpu) / float(wall)
         res[name].append(entry)
 print("RESULT " + json.dumps(res))
 """
+
+
+def _load_average() -> list[float]:
+    try:
+        return [float(x) for x in Path("/proc/loadavg").read_text().split()[:3]]
+    except OSError:
+        return []
+
+
+def summarize(res: dict) -> dict:
+    """Median over the rounds of each phase's p99 and max, and their ratios to idle (target: the
+    tester phase within 10 % of idle) and to the CPU-burning dummies (is it the diagnostics or the
+    CPU the tester takes?)."""
+    import statistics
+
+    med = {}
+    for name, entries in res.items():
+        xs = [e for e in entries if "p99_ms" in e]
+        if xs:
+            med[name] = {k: statistics.median(e[k] for e in xs) for k in ("p50_ms", "p99_ms", "max_ms")}
+    out: dict = {"median": med}
+    if "idle" in med:
+        out["ratio_to_idle"] = {n: {k: m[k] / med["idle"][k] if med["idle"][k] else None for k in ("p99_ms", "max_ms")}
+                                for n, m in med.items() if n != "idle"}
+        if "tester" in med:
+            t, i = med["tester"], med["idle"]
+            out["target_met"] = t["p99_ms"] <= 1.1 * i["p99_ms"] and t["max_ms"] <= 1.1 * i["max_ms"]
+    if "tester" in med and "burn_matched" in med:
+        out["tester_to_burn_matched"] = {k: med["tester"][k] / med["burn_matched"][k] if med["burn_matched"][k] else None
+                                         for k in ("p99_ms", "max_ms")}
+    overlaps = [e["diag_work"]["overlapping_a_tick"] for e in res.get("tester", []) if "diag_work" in e]
+    out["diag_units_overlapping_a_tick"] = sum(overlaps) if overlaps else None
+    return out
 
 
 def main_processes(args: argparse.Namespace) -> dict:
@@ -215,13 +315,16 @@ def main_processes(args: argparse.Namespace) -> dict:
     reason = netns_unavailable_reason()
     if reason:
         raise SystemExit(f"bench_diag: cannot make a private network namespace: {reason}")
+    load0 = _load_average()
     r = subprocess.run(netns_command([sys.executable, "-c", DRIVER, "ff11::4843:5532", str(args.phase_s),
-                                      str(args.rounds), TESTER_LOOP]),
-                       capture_output=True, text=True, timeout=args.rounds * 2 * (args.phase_s + 200), cwd=REPO)
+                                      str(args.rounds), TESTER_LOOP, BURNER]),
+                       capture_output=True, text=True, timeout=args.rounds * 4 * (args.phase_s + 300), cwd=REPO)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     if not lines:
         raise SystemExit(f"bench_diag: no result ({r.returncode}): {r.stderr[-2000:]}")
-    return json.loads(lines[-1][len("RESULT "):])
+    res = json.loads(lines[-1][len("RESULT "):])
+    return {"phase_s": args.phase_s, "rounds": args.rounds, "load_average_before_after": [load0, _load_average()],
+            "phases": res, "summary": summarize(res)}
 
 
 if __name__ == "__main__":

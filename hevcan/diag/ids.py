@@ -292,18 +292,25 @@ def parse_dtc(text: str) -> int:
     raise ValueError(f"not a DTC: {text!r} (expected e.g. U0100-87 or 0xC10087)")
 
 
-_SENDERS = (("HCU_Request", "hcu", 0xC29300, "hybrid control unit (HCU_Request)"),
-            ("EMS_Engine", "ems", 0xC10000, "engine management (EMS_Engine)"),
-            ("MCU_Motor", "mcu", 0xD10100, "motor control unit (MCU_Motor)"),
-            ("ESC_WheelSpeeds", "esc", 0xC12100, "ESC / ABS (ESC_WheelSpeeds)"),
-            ("CAS_Clutch", "cas", 0xD10200, "clutch actuation system (CAS_Clutch)"),
-            ("TSS_Shafts", "tss", 0xD10300, "transmission speed sensors (TSS_Shafts)"))
+#: per sender: DBC message, key, base code of "lost communication" (failure type 0x87), base code
+#: of "invalid data received" (failure type 0x81), name. SAE J2012 assigns U0100–U02FF to lost
+#: communication and U0400–U05FF to invalid data received from a module: U0293 hybrid powertrain
+#: control module, U0100 / U0401 ECM/PCM "A", U0110 drive motor control module "A", U0121 / U0415
+#: anti-lock brake system (ABS) control module. The others (U1101–U1104) are manufacturer codes:
+#: no J2012 code for them (the TSS and CAS of this TCU) or none verified (invalid data from the
+#: HCU, from the motor control unit). Sources: docs/DIAGNOSTICS.md §5.
+_SENDERS = (("HCU_Request", "hcu", 0xC29300, 0xD10400, "hybrid control unit (HCU_Request)"),
+            ("EMS_Engine", "ems", 0xC10000, 0xC40100, "engine management (EMS_Engine)"),
+            ("MCU_Motor", "mcu", 0xC11000, 0xD10100, "motor control unit (MCU_Motor)"),
+            ("ESC_WheelSpeeds", "esc", 0xC12100, 0xC41500, "ESC / ABS (ESC_WheelSpeeds)"),
+            ("CAS_Clutch", "cas", 0xD10200, 0xD10200, "clutch actuation system (CAS_Clutch)"),
+            ("TSS_Shafts", "tss", 0xD10300, 0xD10300, "transmission speed sensors (TSS_Shafts)"))
 
 DTCS: tuple[DtcDef, ...] = (
-    *(DtcDef(base | 0x87, f"lost_{k}", f"lost communication with the {what}: message missing or timed out",
-             trigger=msg) for msg, k, base, what in _SENDERS),
-    *(DtcDef(base | 0x81, f"e2e_{k}", f"invalid data from the {what}: E2E CRC / counter / length / range errors",
-             trigger=msg) for msg, k, base, what in _SENDERS),
+    *(DtcDef(lost | 0x87, f"lost_{k}", f"lost communication with the {what}: message missing or timed out",
+             trigger=msg) for msg, k, lost, _invalid, what in _SENDERS),
+    *(DtcDef(invalid | 0x81, f"e2e_{k}", f"invalid data from the {what}: E2E CRC / counter / length / range errors",
+             trigger=msg) for msg, k, _lost, invalid, what in _SENDERS),
     DtcDef(0xD11081, "intrusion", "own transmit ID received from another sender (spoofing / second TCU)",
            confirm_cycles=1, trigger="*"),
     DtcDef(0xD11181, "timing", "injected or flooded frames on an input ID (inter-arrival monitor)",
