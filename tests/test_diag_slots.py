@@ -119,3 +119,40 @@ async def test_ticker_next_deadline_is_the_following_tick_during_the_callback() 
         for deadline, nxt in seen:
             assert nxt == pytest.approx(deadline + 0.01), mode
         assert ticker.next_deadline_s() == float("inf")
+
+
+@pytest.mark.asyncio
+async def test_queued_consecutive_frames_keep_the_peers_stmin_on_the_bus() -> None:
+    import can
+
+    from hevcan.diag.transport import AsyncIsoTp, IsoTpConfig
+
+    loop = asyncio.get_running_loop()
+    rng = random.Random(3)
+    sent: list[tuple[float, can.Message]] = []
+
+    def gate(fn) -> None:  # every unit waits 0–4 ms for its slot, as TickSlots may make it
+        loop.call_later(rng.uniform(0.0, 0.004), fn)
+
+    tp = AsyncIsoTp(loop, IsoTpConfig(), lambda m: sent.append((time.monotonic(), m)), lambda p, f: None,
+                    run_soon=gate)
+    payload = bytes(range(100))  # first frame + 14 consecutive frames
+    tp.send(payload)
+    for _ in range(100):
+        if sent:
+            break
+        await asyncio.sleep(0.001)
+    assert sent and sent[0][1].data[0] >> 4 == 0x1  # the first frame
+    stmin_ms = 5
+    tp.feed(can.Message(arbitration_id=0x7E1, is_extended_id=False,
+                        data=bytes((0x30, 0x00, stmin_ms, 0xAA, 0xAA, 0xAA, 0xAA, 0xAA))))  # CTS, BS 0
+    for _ in range(400):
+        if len(sent) >= 15:
+            break
+        await asyncio.sleep(0.002)
+    tp.close()
+    cfs = [(t, m) for t, m in sent if m.data[0] >> 4 == 0x2]
+    assert len(cfs) == 14
+    assert b"".join(bytes(m.data[1:]) for _, m in cfs)[:94] == payload[6:]
+    gaps = [b[0] - a[0] for a, b in zip(cfs, cfs[1:])]
+    assert min(gaps) >= stmin_ms / 1000 - 2e-4, gaps

@@ -10,9 +10,10 @@ functional requests on 0x7DF; the TCU answers both on 0x7E9. The IDs are read fr
   (the state machine, no threads) fed with frames by the owner of the bus (the TCU's Notifier
   callback) and pumped by ``loop.call_later`` while a transfer needs it (consecutive frames paced
   by the peer's STmin, flow-control time-outs). A received frame is only queued; the state
-  machine, the request handler and the response frames run as one unit of work handed to
-  ``run_soon`` — the TCU passes :meth:`tcu_service.diag.slots.TickSlots.submit`, which runs it
-  only where it cannot delay a 10 ms tick.
+  machine with the request handler is one unit of work handed to ``run_soon``, and every frame
+  it sends is another (queued in order) — the TCU passes
+  :meth:`tcu_service.diag.slots.TickSlots.submit`, which runs them only where they cannot delay a
+  10 ms tick.
 * :func:`client_stack` — the tester side: ``isotp.NotifierBasedCanStack`` (its own threads) on
   a bus the caller owns, for udsoncan's ``PythonIsoTpConnection``.
 """
@@ -121,11 +122,12 @@ class _Link:
     def _rx(self, timeout: float = 0.0) -> isotp.CanMessage | None:  # non-blocking: timeout unused
         return self.inbox.popleft() if self.inbox else None
 
-    def process(self) -> list[bytes]:
-        """Run the state machine over every queued frame; returns the complete payloads."""
+    def process(self, do_tx: bool = True) -> list[bytes]:
+        """Run the state machine over every queued frame; returns the complete payloads.
+        ``do_tx=False``: reception only (nothing is sent now; the transmit side runs later)."""
         out: list[bytes] = []
         while True:
-            self.logic.process()
+            self.logic.process(do_tx=do_tx)
             while self.logic.available():
                 data = self.logic.recv()
                 if data is not None:
@@ -147,8 +149,9 @@ class AsyncIsoTp:
     send : sends one CAN frame now (the owner's ``bus.send``; may raise ``can.CanError``/``OSError``).
     on_request : ``on_request(payload, functional)`` for every complete request.
     on_error : ISO-TP protocol errors (time-outs, unexpected frames); default: counted only.
-    run_soon : ``run_soon(fn)`` runs the unit of work ``fn`` (state machine over the queued
-        frames, requests, response frames) when the owner allows; default: at once.
+    run_soon : ``run_soon(fn)`` runs the unit of work ``fn`` (the state machine over the queued
+        frames and the requests it completes; or sending one frame) when the owner allows;
+        default: at once, frames sent as they are made.
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, config: IsoTpConfig, send: Callable[[can.Message], None],
@@ -158,6 +161,9 @@ class AsyncIsoTp:
         self.loop = loop
         self._run_soon = run_soon if run_soon is not None else (lambda fn: fn())
         self._work_queued = False
+        # with a run_soon, frames the state machine emits are queued and each is sent as a unit of
+        # its own (a block of consecutive frames is 8 sends: one send() on udp_multicast ≈ 0.1 ms)
+        self._outbox: collections.deque[can.Message] | None = collections.deque() if run_soon is not None else None
         self.config = config
         self.on_request = on_request
         self.errors = 0
@@ -174,6 +180,32 @@ class AsyncIsoTp:
         return frozenset({self.config.request_id, self.config.functional_id})
 
     def _tx(self, msg: can.Message) -> None:
+        if self._outbox is None:
+            self._send_now(msg)
+            return
+        self._outbox.append(msg)
+        if len(self._outbox) == 1:
+            self._run_soon(self._send_next)
+
+    def _send_next(self) -> None:
+        """One queued frame on the bus (a unit of work); the next one as the following unit.
+
+        The state machine does not transmit while frames are queued (:meth:`_work`), and its
+        STmin timer restarts when a consecutive frame is really sent, so the peer's STmin holds
+        between the frames on the bus however long they waited for a slot."""
+        assert self._outbox is not None
+        if self._closed or not self._outbox:
+            return
+        msg = self._outbox.popleft()
+        self._send_now(msg)
+        if msg.data and msg.data[0] >> 4 == 0x2 and msg.arbitration_id == self.config.response_id:
+            self.physical.logic.timer_tx_stmin.start()  # a consecutive frame: STmin from now
+        if self._outbox:
+            self._run_soon(self._send_next)
+        elif self.physical.busy() or self.functional.busy():
+            self._request_work()  # the transfer goes on (next block / next consecutive frame)
+
+    def _send_now(self, msg: can.Message) -> None:
         try:
             self._send(msg)
         except (can.CanError, OSError) as exc:
@@ -205,12 +237,15 @@ class AsyncIsoTp:
         self._work_queued = True
         self._run_soon(self._work)
 
+    def _tx_allowed(self) -> bool:
+        return not self._outbox  # None (frames sent at once) or nothing queued
+
     def _work(self) -> None:
         self._work_queued = False
         if self._closed:
             return
         for link, functional in ((self.physical, False), (self.functional, True)):
-            for payload in link.process():
+            for payload in link.process(do_tx=self._tx_allowed()):
                 self.on_request(payload, functional)
         self._schedule()
 
@@ -220,7 +255,7 @@ class AsyncIsoTp:
         if self._closed:
             return
         self.physical.logic.send(payload)
-        for request in self.physical.process():
+        for request in self.physical.process(do_tx=self._tx_allowed()):
             self.on_request(request, False)
         self._schedule()
 
@@ -229,8 +264,8 @@ class AsyncIsoTp:
         if self._closed:
             return
         busy = self.physical.busy() or self.functional.busy()
-        if not busy:
-            return
+        if not busy or not self._tx_allowed():
+            return  # idle, or frames queued: _send_next resumes the transfer once they are out
         delay = self.physical.logic.next_cf_delay()
         delay = 0.001 if delay is None else max(delay, 0.0)
         if self._timer is not None:
