@@ -25,9 +25,14 @@ lateness comes from the CPU the tester process takes on a shared host, not from 
 diagnostic handling. ``summary``: medians over the rounds, ratios to idle (target: tester p99 and
 max within 10 % of idle) and tester / matched dummy.
 
+``--rt-priority N`` runs the TCU under SCHED_FIFO: the load processes then cannot delay its
+wake-ups, so idle vs tester compares only what the TCU itself does (its diagnostic handling).
+``--tcu-tree DIR`` runs the TCU from another source tree (an older commit) for before/after.
+
 Usage::
 
-    python benchmarks/bench_diag.py [--phase-s 10] [--rounds 2] [--processes] [--json FILE]
+    python benchmarks/bench_diag.py [--phase-s 10] [--rounds 2] [--processes [--rt-priority N]
+                                    [--tcu-tree DIR]] [--json FILE]
 """
 
 from __future__ import annotations
@@ -202,6 +207,9 @@ DRIVER = r"""
 import json, os, re, resource, signal, subprocess, sys, tempfile, time
 group, phase_s, rounds, tester_code, burner_code = (sys.argv[1], float(sys.argv[2]), int(sys.argv[3]),
                                                     sys.argv[4], sys.argv[5])
+rt_priority, tcu_tree = int(sys.argv[6]), sys.argv[7]
+tcu_env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=tcu_tree) if tcu_tree else None
+rt_args = ["--rt-priority", str(rt_priority)] if rt_priority else []
 store = os.path.join(tempfile.mkdtemp(), "dtc.json")
 PHASES = ("idle", "tester", "burn_matched", "burn_full")
 res = {p: [] for p in PHASES}
@@ -239,8 +247,8 @@ for r in range(rounds):
         ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.monotonic()
         tcu = subprocess.Popen([sys.executable, "-m", "tcu_service", "run", "--interface", "udp_multicast",
-                                "--channel", group, "--dtc-store", store, "--duration", str(phase_s)],
-                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+                                "--channel", group, "--dtc-store", store, "--duration", str(phase_s), *rt_args],
+                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=tcu_env)
         try:
             _, err = tcu.communicate(timeout=phase_s + 120)
         except subprocess.TimeoutExpired:
@@ -317,13 +325,15 @@ def main_processes(args: argparse.Namespace) -> dict:
         raise SystemExit(f"bench_diag: cannot make a private network namespace: {reason}")
     load0 = _load_average()
     r = subprocess.run(netns_command([sys.executable, "-c", DRIVER, "ff11::4843:5532", str(args.phase_s),
-                                      str(args.rounds), TESTER_LOOP, BURNER]),
+                                      str(args.rounds), TESTER_LOOP, BURNER, str(args.rt_priority or 0),
+                                      str(Path(args.tcu_tree).resolve()) if args.tcu_tree else ""]),
                        capture_output=True, text=True, timeout=args.rounds * 4 * (args.phase_s + 300), cwd=REPO)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     if not lines:
         raise SystemExit(f"bench_diag: no result ({r.returncode}): {r.stderr[-2000:]}")
     res = json.loads(lines[-1][len("RESULT "):])
-    return {"phase_s": args.phase_s, "rounds": args.rounds, "load_average_before_after": [load0, _load_average()],
+    return {"phase_s": args.phase_s, "rounds": args.rounds, "rt_priority": args.rt_priority,
+            "tcu_tree": args.tcu_tree, "load_average_before_after": [load0, _load_average()],
             "phases": res, "summary": summarize(res)}
 
 
@@ -334,6 +344,11 @@ if __name__ == "__main__":
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--processes", action="store_true", help="TCU and tester as processes over udp_multicast "
                                                               "in a private network namespace")
+    ap.add_argument("--rt-priority", type=int, metavar="N", help="--processes: the TCU under SCHED_FIFO N "
+                    "(tcu-service run --rt-priority; needs CAP_SYS_NICE): the host's other processes then "
+                    "cannot delay its wake-ups, what remains is the TCU's own work")
+    ap.add_argument("--tcu-tree", metavar="DIR", help="--processes: run the TCU from "
+                    "this source tree (e.g. `git archive COMMIT | tar -x -C DIR`) for a before/after comparison")
     a = ap.parse_args()
     res = main_processes(a) if a.processes else asyncio.run(main(a))
     text = json.dumps(res, indent=2)
