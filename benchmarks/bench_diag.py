@@ -248,7 +248,8 @@ for r in range(rounds):
         t0 = time.monotonic()
         tcu = subprocess.Popen([sys.executable, "-m", "tcu_service", "run", "--interface", "udp_multicast",
                                 "--channel", group, "--dtc-store", store, "--duration", str(phase_s), *rt_args],
-                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=tcu_env)
+                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=tcu_env,
+                               cwd=tcu_tree or None)  # -m puts the cwd first on sys.path
         try:
             _, err = tcu.communicate(timeout=phase_s + 120)
         except subprocess.TimeoutExpired:

@@ -156,3 +156,31 @@ async def test_queued_consecutive_frames_keep_the_peers_stmin_on_the_bus() -> No
     assert b"".join(bytes(m.data[1:]) for _, m in cfs)[:94] == payload[6:]
     gaps = [b[0] - a[0] for a, b in zip(cfs, cfs[1:])]
     assert min(gaps) >= stmin_ms / 1000 - 2e-4, gaps
+
+
+@pytest.mark.asyncio
+async def test_store_snapshot_is_encoded_in_a_slot_and_flushed_on_close(tmp_path) -> None:
+    import io
+    import json
+
+    from tcu_service.diag.hook import DiagHook
+
+    loop = asyncio.get_running_loop()
+    path = tmp_path / "dtc.json"
+    hook = DiagHook(path, log=io.StringIO())
+    clock = _Clock(GUARD_S / 2)  # a tick is due: no slot
+    hook.attach(loop, lambda m: None, lambda: 0.0, next_tick_s=clock)
+    done = hook.write_vin("WVWZZZ1KZAW000001")
+    await asyncio.sleep(0.05)
+    assert not done() and hook.slots is not None and hook.slots.pending() == 1  # waits for its slot
+    clock.deadline = time.monotonic() + 0.009
+    hook.after_tick()
+    for _ in range(200):
+        if done():
+            break
+        await asyncio.sleep(0.005)
+    assert done() and json.loads(path.read_text())["vin"] == "WVWZZZ1KZAW000001"
+    clock.deadline = time.monotonic() + GUARD_S / 2
+    hook.write_vin("WVWZZZ1KZAW000002")  # still waiting for a slot when the TCU stops
+    hook.close()
+    assert json.loads(path.read_text())["vin"] == "WVWZZZ1KZAW000002"

@@ -11,9 +11,12 @@ the bus inside a tick):
   targets, clutch temperatures, shift counters and KPIs, and ``dtc_event_count`` for
   ``TCU_Status``.
 
-The asyncio shell calls ``attach(loop, send, clock)`` once the bus runs (ISO-TP stack, UDS
-server replies, 0x78 responsePending for answers that wait on the store) and ``close()`` on
-exit (pending writes flushed). Without ``attach`` (lockstep bench, unit tests) the fault memory
+The asyncio shell calls ``attach(loop, send, clock, next_tick_s)`` once the bus runs (ISO-TP
+stack, UDS server replies, 0x78 responsePending for answers that wait on the store),
+``after_tick()`` once each tick's frames are sent, and ``close()`` on exit (pending writes
+flushed). With ``next_tick_s`` every piece of that work — ISO-TP over the received frames, a UDS
+request, each response frame, each 0x78 check — runs in :class:`~tcu_service.diag.slots.TickSlots`:
+never when a tick is due. Without ``attach`` (lockstep bench, unit tests) the fault memory
 and store work the same; the UDS server is reachable through ``server.handle`` directly.
 """
 
@@ -368,6 +371,7 @@ class DiagHook:
         self._clock: Callable[[], float] | None = None
         self._pending_timers: list[asyncio.TimerHandle] = []
         self.slots: TickSlots | None = None
+        self._to_encode: tuple[int, dict] | None = None
         self.responses_sent = 0
         self.pending_sent = 0
         self.server_errors = 0
@@ -410,9 +414,22 @@ class DiagHook:
     def _save(self) -> int:
         self.memory.revision += 1
         rev = self.memory.revision
-        self.writer.submit(rev, self.snapshot())
+        snap = self.snapshot()
+        if self.slots is None:
+            self.writer.submit(rev, snap)  # the writer thread encodes it
+        else:  # encoded in a slot between ticks (the writer thread then only does the file I/O)
+            queued = self._to_encode is not None
+            self._to_encode = (rev, snap)
+            if not queued:
+                self.slots.submit(self._encode_pending)
         self._saved_revision = rev
         return rev
+
+    def _encode_pending(self) -> None:
+        if self._to_encode is not None:
+            rev, snap = self._to_encode
+            self._to_encode = None
+            self.writer.submit(rev, store_mod.encode(snap))
 
     def _written(self, revision: int) -> Callable[[], bool]:
         return lambda: self.writer.written(revision)
@@ -643,6 +660,7 @@ class DiagHook:
             self.transport.close()
         if self.slots is not None:
             self.slots.close()
+        self._encode_pending()  # a snapshot still waiting for its slot is written too
         self.writer.close()
 
 

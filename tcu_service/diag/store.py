@@ -104,8 +104,18 @@ def load(path: Path) -> LoadResult:
                                               f"fault memory lost")
 
 
+def encode(snapshot: dict) -> bytes:
+    """The store file's bytes for ``snapshot`` (compact, sorted JSON)."""
+    return json.dumps({"schema": STORE_SCHEMA, **snapshot}, separators=(",", ":"), sort_keys=True).encode("utf-8")
+
+
 class StoreWriter:
     """Background writer: ``submit(revision, snapshot)`` from any thread; writes the newest one.
+
+    ``snapshot`` is a dict (encoded in the writer thread) or its :func:`encode` bytes — the TCU
+    encodes in a slot between ticks (:class:`tcu_service.diag.slots.TickSlots`), so the writer
+    thread never holds the GIL for the encoding (≈ 0.2 ms) when a tick is due: what is left
+    there is the file I/O, which releases it.
 
     Parameters
     ----------
@@ -120,7 +130,7 @@ class StoreWriter:
         self.on_error = on_error
         self._write = write
         self._cond = threading.Condition()
-        self._pending: tuple[int, dict] | None = None
+        self._pending: tuple[int, dict | bytes] | None = None
         self.written_revision = -1
         self._submitted = -1
         self.writes = 0
@@ -129,7 +139,7 @@ class StoreWriter:
         self._thread = threading.Thread(target=self._run, name="dtc-store-writer", daemon=True)
         self._thread.start()
 
-    def submit(self, revision: int, snapshot: dict) -> None:
+    def submit(self, revision: int, snapshot: dict | bytes) -> None:
         with self._cond:
             self._pending = (revision, snapshot)
             self._submitted = max(self._submitted, revision)
@@ -148,8 +158,7 @@ class StoreWriter:
                 revision, snapshot = self._pending
                 self._pending = None
             try:
-                data = json.dumps({"schema": STORE_SCHEMA, **snapshot}, separators=(",", ":"),
-                                  sort_keys=True).encode("utf-8")
+                data = snapshot if isinstance(snapshot, bytes) else encode(snapshot)
                 self._write(self.path, data)
                 self.writes += 1
             except Exception as exc:  # noqa: BLE001 - report, keep the TCU running
