@@ -28,6 +28,8 @@ max within 10 % of idle) and tester / matched dummy.
 ``--rt-priority N`` runs the TCU under SCHED_FIFO: the load processes then cannot delay its
 wake-ups, so idle vs tester compares only what the TCU itself does (its diagnostic handling).
 ``--tcu-tree DIR`` runs the TCU from another source tree (an older commit) for before/after.
+``--hook-cost N``: the per-cycle cost of ``DiagHook.on_cycle`` and ``TcuNode.step`` over N
+lockstep cycles with the kinematic car (``PYTHONPATH=DIR`` measures another tree).
 
 Usage::
 
@@ -171,6 +173,7 @@ stop = []
 signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 bus = can.Bus(interface="udp_multicast", channel=group)
 n = errors = 0
+kinds = {}
 with DiagClient(bus, timeout_s=1.0) as c:
     print("READY", flush=True)
     w0, c0 = time.monotonic(), time.process_time()
@@ -178,11 +181,12 @@ with DiagClient(bus, timeout_s=1.0) as c:
         try:
             c.read_data_by_identifier(list(ids.IDENTIFICATION_DIDS)); c.get_supported_dtc()
             c.get_dtc_by_status_mask(0x2F); c.tester_present(); n += 4
-        except Exception:
+        except Exception as exc:
             errors += 1  # no TCU yet (it starts after this READY) or a late answer on a loaded host
+            kinds[type(exc).__name__] = kinds.get(type(exc).__name__, 0) + 1
     wall, cpu = time.monotonic() - w0, time.process_time() - c0
 bus.shutdown()
-print(f"TESTER {n} {errors} {cpu:.3f} {wall:.3f}", flush=True)
+print(f"TESTER {n} {errors} {cpu:.3f} {wall:.3f} " + ",".join(f"{k}={v}" for k, v in sorted(kinds.items())), flush=True)
 """
 
 #: a CPU-burning dummy: busy for ``fraction`` of every 2 ms, asleep the rest (1.0: ``while True``)
@@ -271,9 +275,9 @@ for r in range(rounds):
                                   "overlapping_a_tick": int(m3.group(5))}
         last = finish(load)
         if last.startswith("TESTER"):
-            n, errors, cpu, wall = last.split()[1:]
+            n, errors, cpu, wall, *kinds = last.split()[1:]
             entry["tester"] = {"requests": int(n), "errors": int(errors), "cpu_fraction": float(cpu) / float(wall),
-                               "requests_per_s": int(n) / float(wall)}
+                               "requests_per_s": int(n) / float(wall), "error_kinds": kinds[0] if kinds else ""}
             tester_fraction[0] = float(cpu) / float(wall)
         elif last.startswith("BURNER"):
             cpu, wall = last.split()[1:]
@@ -281,6 +285,46 @@ for r in range(rounds):
         res[name].append(entry)
 print("RESULT " + json.dumps(res))
 """
+
+
+def hook_cost(cycles: int) -> dict:
+    """The per-cycle cost of the diagnostic hook (``DiagHook.on_cycle``: 27 DTC tests, memory,
+    measurements) and of the whole ``TcuNode.step``, with the kinematic car's frames fed each cycle
+    (lockstep, no bus, no clock). Run it under ``PYTHONPATH=DIR`` to measure another tree."""
+    import tcu_service
+
+    codec = CanCodec()
+    from tcu_helpers import KinematicCar
+
+    car = KinematicCar(codec)
+    node = TcuNode(diag=DiagHook(Path(tempfile.mkdtemp()) / "dtc.json", log=io.StringIO()))
+    on_cycle = node.diag.on_cycle
+    hook_s: list[float] = []
+
+    def timed(*a):
+        t = time.perf_counter()
+        r = on_cycle(*a)
+        hook_s.append(time.perf_counter() - t)
+        return r
+
+    node.diag.on_cycle = timed
+    step_s: list[float] = []
+    for k in range(cycles):
+        t_s = k * 0.01
+        for f in car.frames(t_s):
+            node.on_message(f, t_s)
+        t = time.perf_counter()
+        node.step(t_s)
+        step_s.append(time.perf_counter() - t)
+        car.apply(node.last_outputs, t_s)
+    node.diag.close()
+
+    def q(xs: list[float]) -> dict:
+        xs = sorted(xs[100:])  # start-up cycles left out
+        return {"p50_us": xs[len(xs) // 2] * 1e6, "p99_us": xs[int(0.99 * (len(xs) - 1))] * 1e6}
+
+    return {"tree": str(Path(tcu_service.__file__).parents[1]), "cycles": cycles, "on_cycle": q(hook_s),
+            "node_step": q(step_s)}
 
 
 def _load_average() -> list[float]:
@@ -350,8 +394,13 @@ if __name__ == "__main__":
                     "cannot delay its wake-ups, what remains is the TCU's own work")
     ap.add_argument("--tcu-tree", metavar="DIR", help="--processes: run the TCU from "
                     "this source tree (e.g. `git archive COMMIT | tar -x -C DIR`) for a before/after comparison")
+    ap.add_argument("--hook-cost", type=int, metavar="CYCLES", help="instead: the per-cycle cost of the "
+                    "diagnostic hook over CYCLES lockstep cycles (no bus)")
     a = ap.parse_args()
-    res = main_processes(a) if a.processes else asyncio.run(main(a))
+    if a.hook_cost:
+        res = hook_cost(a.hook_cost)
+    else:
+        res = main_processes(a) if a.processes else asyncio.run(main(a))
     text = json.dumps(res, indent=2)
     print(text)
     if a.json:
