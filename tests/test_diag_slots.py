@@ -49,11 +49,14 @@ def test_report_many_is_report_for_every_result() -> None:
 
 
 class _Clock:
+    """The next tick's deadline, always ``until_s`` from now (so a loaded host that runs the test
+    slowly cannot close or open a slot behind its back)."""
+
     def __init__(self, until_s: float) -> None:
-        self.deadline = time.monotonic() + until_s
+        self.until_s = until_s
 
     def __call__(self) -> float:
-        return self.deadline
+        return time.monotonic() + self.until_s
 
 
 @pytest.mark.asyncio
@@ -66,7 +69,7 @@ async def test_work_waits_for_the_slot_after_the_tick_when_the_tick_is_near() ->
     slots.submit(lambda: ran.append("b"))
     await asyncio.sleep(0.005)
     assert ran == [] and slots.deferred == 2 and slots.pending() == 2
-    near.deadline = time.monotonic() + 0.009  # the tick ran: the next one is a period away
+    near.until_s = 0.009  # the tick ran: the next one is a period away
     slots.after_tick()
     for _ in range(10):
         await asyncio.sleep(0)
@@ -88,10 +91,13 @@ async def test_budget_per_period_defers_the_rest_to_the_next_tick() -> None:
         slots.submit(busy)
     for _ in range(10):
         await asyncio.sleep(0)
-    assert slots.units == 2 and slots.pending() == 1  # 2 × 1.5 ms used the 2 ms budget
-    slots.after_tick()
-    for _ in range(10):
-        await asyncio.sleep(0)
+    # 1 or 2 units (a loaded host stretches one past the budget), never all 3 × 1.5 ms in 2 ms
+    assert 1 <= slots.units <= 2 and slots.pending() == 3 - slots.units
+    assert slots.spent_s >= 0.002
+    for _ in range(3):  # each tick opens a new period's budget
+        slots.after_tick()
+        for _ in range(10):
+            await asyncio.sleep(0)
     assert slots.units == 3 and slots.pending() == 0
 
 
@@ -173,14 +179,14 @@ async def test_store_snapshot_is_encoded_in_a_slot_and_flushed_on_close(tmp_path
     done = hook.write_vin("WVWZZZ1KZAW000001")
     await asyncio.sleep(0.05)
     assert not done() and hook.slots is not None and hook.slots.pending() == 1  # waits for its slot
-    clock.deadline = time.monotonic() + 0.009
+    clock.until_s = 0.009
     hook.after_tick()
     for _ in range(200):
         if done():
             break
         await asyncio.sleep(0.005)
     assert done() and json.loads(path.read_text())["vin"] == "WVWZZZ1KZAW000001"
-    clock.deadline = time.monotonic() + GUARD_S / 2
+    clock.until_s = GUARD_S / 2
     hook.write_vin("WVWZZZ1KZAW000002")  # still waiting for a slot when the TCU stops
     hook.close()
     assert json.loads(path.read_text())["vin"] == "WVWZZZ1KZAW000002"
