@@ -148,7 +148,7 @@ class ClutchTest:
             self._end(ids.RoutineStatus.ABORTED, reason, meas)
             return out  # the normal outputs (both clutches open at standstill in neutral)
         if e >= 2 * self.ramp_s + self.hold_s:
-            if meas <= self.returned_mm:
+            if meas < self.returned_mm:  # "below" (docs/DIAGNOSTICS.md §4)
                 self._end(ids.RoutineStatus.COMPLETED, 0, meas)
             elif e >= 2 * self.ramp_s + self.hold_s + self.return_timeout_s:
                 self._end(ids.RoutineStatus.ABORTED, 6, meas)
