@@ -260,6 +260,7 @@ for r in range(rounds):
             os.kill(tcu.pid, signal.SIGKILL); _, err = tcu.communicate()
         ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         entry = {"round": r, "line": err.strip().splitlines()[-1] if err.strip() else "",
+                 "warnings": [ln for ln in err.strip().splitlines()[:-1] if ": warning:" in ln or ": error:" in ln][-5:],
                  "tcu_cpu_s": round(ru1.ru_utime + ru1.ru_stime - ru0.ru_utime - ru0.ru_stime, 3),
                  "tcu_wall_s": round(time.monotonic() - t0, 3)}
         m = re.search(r"p50 ([0-9.]+) p99 ([0-9.]+) max ([0-9.]+) ms", entry["line"])
