@@ -9,8 +9,11 @@ functional requests on 0x7DF; the TCU answers both on 0x7E9. The IDs are read fr
 * :class:`AsyncIsoTp` — the server side: ``can-isotp``'s :class:`isotp.TransportLayerLogic`
   (the state machine, no threads) fed with frames by the owner of the bus (the TCU's Notifier
   callback) and pumped by ``loop.call_later`` while a transfer needs it (consecutive frames paced
-  by the peer's STmin, flow-control time-outs). Every callback is short and non-blocking: it
-  runs between two 10 ms ticks, never inside one.
+  by the peer's STmin, flow-control time-outs). A received frame is only queued; the state
+  machine with the request handler is one unit of work handed to ``run_soon``, and every frame
+  it sends is another (queued in order) — the TCU passes
+  :meth:`tcu_service.diag.slots.TickSlots.submit`, which runs them only where they cannot delay a
+  10 ms tick.
 * :func:`client_stack` — the tester side: ``isotp.NotifierBasedCanStack`` (its own threads) on
   a bus the caller owns, for udsoncan's ``PythonIsoTpConnection``.
 """
@@ -119,11 +122,12 @@ class _Link:
     def _rx(self, timeout: float = 0.0) -> isotp.CanMessage | None:  # non-blocking: timeout unused
         return self.inbox.popleft() if self.inbox else None
 
-    def process(self) -> list[bytes]:
-        """Run the state machine over every queued frame; returns the complete payloads."""
+    def process(self, do_tx: bool = True) -> list[bytes]:
+        """Run the state machine over every queued frame; returns the complete payloads.
+        ``do_tx=False``: reception only (nothing is sent now; the transmit side runs later)."""
         out: list[bytes] = []
         while True:
-            self.logic.process()
+            self.logic.process(do_tx=do_tx)
             while self.logic.available():
                 data = self.logic.recv()
                 if data is not None:
@@ -145,12 +149,21 @@ class AsyncIsoTp:
     send : sends one CAN frame now (the owner's ``bus.send``; may raise ``can.CanError``/``OSError``).
     on_request : ``on_request(payload, functional)`` for every complete request.
     on_error : ISO-TP protocol errors (time-outs, unexpected frames); default: counted only.
+    run_soon : ``run_soon(fn)`` runs the unit of work ``fn`` (the state machine over the queued
+        frames and the requests it completes; or sending one frame) when the owner allows;
+        default: at once, frames sent as they are made.
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, config: IsoTpConfig, send: Callable[[can.Message], None],
                  on_request: Callable[[bytes, bool], None],
-                 on_error: Callable[[Exception], None] | None = None) -> None:
+                 on_error: Callable[[Exception], None] | None = None,
+                 run_soon: Callable[[Callable[[], None]], None] | None = None) -> None:
         self.loop = loop
+        self._run_soon = run_soon if run_soon is not None else (lambda fn: fn())
+        self._work_queued = False
+        # with a run_soon, frames the state machine emits are queued and each is sent as a unit of
+        # its own (a block of consecutive frames is 8 sends: one send() on udp_multicast ≈ 0.1 ms)
+        self._outbox: collections.deque[can.Message] | None = collections.deque() if run_soon is not None else None
         self.config = config
         self.on_request = on_request
         self.errors = 0
@@ -167,6 +180,32 @@ class AsyncIsoTp:
         return frozenset({self.config.request_id, self.config.functional_id})
 
     def _tx(self, msg: can.Message) -> None:
+        if self._outbox is None:
+            self._send_now(msg)
+            return
+        self._outbox.append(msg)
+        if len(self._outbox) == 1:
+            self._run_soon(self._send_next)
+
+    def _send_next(self) -> None:
+        """One queued frame on the bus (a unit of work); the next one as the following unit.
+
+        The state machine does not transmit while frames are queued (:meth:`_work`), and its
+        STmin timer restarts when a consecutive frame is really sent, so the peer's STmin holds
+        between the frames on the bus however long they waited for a slot."""
+        assert self._outbox is not None
+        if self._closed or not self._outbox:
+            return
+        msg = self._outbox.popleft()
+        self._send_now(msg)
+        if msg.data and msg.data[0] >> 4 == 0x2 and msg.arbitration_id == self.config.response_id:
+            self.physical.logic.timer_tx_stmin.start()  # a consecutive frame: STmin from now
+        if self._outbox:
+            self._run_soon(self._send_next)
+        elif self.physical.busy() or self.functional.busy():
+            self._request_work()  # the transfer goes on (next block / next consecutive frame)
+
+    def _send_now(self, msg: can.Message) -> None:
         try:
             self._send(msg)
         except (can.CanError, OSError) as exc:
@@ -183,32 +222,50 @@ class AsyncIsoTp:
         if self._closed or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             return
         if msg.arbitration_id == self.config.request_id:
-            link, functional = self.physical, False
+            link = self.physical
         elif msg.arbitration_id == self.config.functional_id:
-            link, functional = self.functional, True
+            link = self.functional
         else:
             return
         link.inbox.append(from_can(msg))
-        self._run(link, functional)
+        self._request_work()
 
-    def _run(self, link: _Link, functional: bool) -> None:
-        for payload in link.process():
-            self.on_request(payload, functional)
+    def _request_work(self) -> None:
+        """One unit of work (:meth:`_work`) queued with ``run_soon``, at most one at a time."""
+        if self._closed or self._work_queued:
+            return
+        self._work_queued = True
+        self._run_soon(self._work)
+
+    def _tx_allowed(self) -> bool:
+        return not self._outbox  # None (frames sent at once) or nothing queued
+
+    def _work(self) -> None:
+        self._work_queued = False
+        if self._closed:
+            return
+        for link, functional in ((self.physical, False), (self.functional, True)):
+            for payload in link.process(do_tx=self._tx_allowed()):
+                self.on_request(payload, functional)
         self._schedule()
 
     def send(self, payload: bytes) -> None:
-        """Queue a response (single or multi-frame) on the response ID and start sending."""
+        """Queue a response (single or multi-frame) on the response ID and start sending (call it
+        from ``on_request``, i.e. inside a unit of work, or from a unit of work of the owner's)."""
         if self._closed:
             return
         self.physical.logic.send(payload)
-        self._run(self.physical, False)
+        for request in self.physical.process(do_tx=self._tx_allowed()):
+            self.on_request(request, False)
+        self._schedule()
 
     def _schedule(self) -> None:
+        """While a transfer runs: the next unit when the state machine needs it (STmin, time-outs)."""
         if self._closed:
             return
         busy = self.physical.busy() or self.functional.busy()
-        if not busy:
-            return
+        if not busy or not self._tx_allowed():
+            return  # idle, or frames queued: _send_next resumes the transfer once they are out
         delay = self.physical.logic.next_cf_delay()
         delay = 0.001 if delay is None else max(delay, 0.0)
         if self._timer is not None:
@@ -217,13 +274,7 @@ class AsyncIsoTp:
 
     def _pump(self) -> None:
         self._timer = None
-        for link, functional in ((self.physical, False), (self.functional, True)):
-            self._run_quiet(link, functional)
-        self._schedule()
-
-    def _run_quiet(self, link: _Link, functional: bool) -> None:
-        for payload in link.process():
-            self.on_request(payload, functional)
+        self._request_work()
 
     def close(self) -> None:
         self._closed = True
