@@ -22,9 +22,6 @@ Commands per phase (clutch k drives input shaft k: odd gears on 1, even on 2):
   which falls to zero exactly at r = 1);
   then hold until CAS measures the off-going clutch below the kiss point (≤ ``release_settle_s``),
   so the speed change starts together with the inertia-phase references (actuator lag ≈ 25 ms).
-  If the engine flares above the off-going shaft first (on-coming clutch short of its share), the
-  clutches' μ scale measured in the flare rescales the on-coming clutch's map for the rest of the
-  shift and the off-going clutch is released from where it is (``CoreConfig.torque_phase_flare_control``).
 * INERTIA_PHASE: ``InertiaPhaseControl.start`` with the torques commanded at the end of the torque
   phase (bumpless), then ``step`` every cycle until ``done``; off-going clutch fully open.
 * LOCKUP (``lockup_s``): soft close (on-coming clutch torque raised at ``lockup_soft_rate_nm_s``
@@ -117,26 +114,6 @@ class CoreConfig:
     # Bench: 0.02 s; 0.015 s: torque RMS error 51 N·m (late release), 0.025–0.03 s: H∞ ff0.3
     # second-half torque error 5.1–5.6 % (> 5 %). A sensitive calibration (see docs/RESULTS.md).
     torque_phase_clutch_lead_s: float = 0.02
-    # Flare control of the torque phase. The ramps run open loop on the calibrated clutch map, so
-    # with a true μ below the calibration the on-coming clutch carries less than its share and the
-    # off-going one lets go before the handover is complete: the engine flares above the off-going
-    # shaft (ω_in − ω_off > 0 on CAN) and, when the inertia phase then opened the off-going clutch,
-    # the output torque fell by i_off·T_off within ≈ 30 ms (1→2 at 164 N·m, μ 0.243: 2068 → 1204 N·m,
-    # peak jerk 36 m/s³). While the engine flares both clutches slip, so the input side measures
-    # their true torque: ``T_in − J_in ω̇_in = k (T_map,on + T_map,off)`` (engine + motor actual
-    # torque, engine speed, the map at the measured positions) gives the clutches' μ scale ``k``
-    # (least squares over the flare samples, bounded to ``torque_phase_flare_mu_bounds``). The
-    # on-coming command is divided by ``k`` from then on, to the end of the shift (the inertia
-    # phase's commands stay in N·m of true torque; the position is for ``T/k``), the inertia phase
-    # starts on a flare only above ``torque_phase_flare_max_rad_s`` (the engine pulled *below* the
-    # off-going shaft starts it at the usual ``locked_slip_rad_s``), and the off-going clutch is
-    # released from its measured position over ``torque_phase_flare_release_s`` while the engine
-    # still flares above its shaft (it then still pushes the output; open at once when it does not).
-    torque_phase_flare_control: bool = True
-    torque_phase_flare_deadband_rad_s: float = 0.3
-    torque_phase_flare_max_rad_s: float = 5.0
-    torque_phase_flare_mu_bounds: tuple[float, float] = (0.6, 1.0)
-    torque_phase_flare_release_s: float = 0.03
     min_inertia_reference_s: float = 0.15
     slip_compensation_blend_s: float = 0.10
     reference_anchor_samples: int = 4  # output-torque reference starts at the mean of this many estimates
@@ -184,35 +161,6 @@ class CoreConfig:
     # observer is re-initialised at the quasi-static torque), never an input to the controller.
     observer_bound_margin: float = 2.0
     observer_bound_mu_ratio: float = 0.40 / 0.30  # highest μ of a hot/new clutch over the calibration
-
-
-class _FlareMu:
-    """Least-squares μ scale ``k`` of the clutches from torque-phase flare samples (pure).
-
-    ``y = T_in − J_in ω̇_in`` against ``a = T_map,on + T_map,off`` (signed by each clutch's slip):
-    ``k = Σ a y / Σ a²``, bounded; 1 until a flare sample arrives.
-    """
-
-    def __init__(self) -> None:
-        self.k = 1.0
-        self.seen = False  # a flare sample has arrived
-        self._prev: tuple[float, float] | None = None
-        self._saa = 0.0
-        self._say = 0.0
-
-    def update(self, t_s: float, input_speed_rad_s: float, input_torque_nm: float,
-               clutch_map_nm: float | None, input_inertia_kg_m2: float, bounds: tuple[float, float]) -> None:
-        """Add one sample; ``clutch_map_nm`` None = not flaring (only the speed is remembered)."""
-        prev = self._prev
-        self._prev = (float(t_s), float(input_speed_rad_s))
-        if prev is None or clutch_map_nm is None or not t_s > prev[0] or clutch_map_nm <= 1.0:
-            return
-        self.seen = True
-        rate = (input_speed_rad_s - prev[1]) / (t_s - prev[0])
-        y = input_torque_nm - input_inertia_kg_m2 * rate
-        self._saa += clutch_map_nm * clutch_map_nm
-        self._say += clutch_map_nm * y
-        self.k = min(bounds[1], max(bounds[0], self._say / self._saa))
 
 
 def _smooth(x: float) -> float:
@@ -280,9 +228,6 @@ class TcuController:
         self._was_started = False
         self._damping_gain: dict[int, float] = {}
         self._torque_est_hist: list[float] = []  # torque-phase estimates (reference anchor)
-        self._flare = _FlareMu()  # μ scale of the clutches measured in a torque-phase flare
-        self._off_hold_mm: float | None = None  # off-going release after a flare: from here
-        self._flare_t0: float | None = None  # shift clock when the torque phase's flare began
         self._observer_fault = False  # this cycle's estimate was outside the physical bound
         self.observer_fault_count = 0
 
@@ -313,15 +258,6 @@ class TcuController:
         # the on-coming clutch never carries more than is put in: T_c,on > T_in would already pull
         # the engine down (start the speed change) against the still-stuck off-going clutch
         return t_in, ratio * min(t_on_end, t_in)
-
-    def _flare_update(self, inputs: TcuInputs, off_slip_rad_s: float) -> None:
-        """One torque-phase sample of the flare's μ-scale fit (see ``CoreConfig.torque_phase_flare_control``)."""
-        c = self.config
-        flaring = off_slip_rad_s > c.torque_phase_flare_deadband_rad_s
-        measured = inputs.clutch_validity.valid and inputs.engine_validity.valid and inputs.motor_validity.valid
-        self._flare.update(self._clock, inputs.input_speed_rad_s, inputs.input_torque_nm,
-                           self._clutch_torque_on_input(inputs) if flaring and measured else None,
-                           self.cal.input_inertia_kg_m2, c.torque_phase_flare_mu_bounds)
 
     def _sticks_before_next_cycle(self, slip_rad_s: float) -> bool:
         """The measured slip and its rate (input-side tracker) reach zero before the next cycle's
@@ -641,9 +577,6 @@ class TcuController:
         if seq.phase is ShiftPhase.PRESELECT:
             if inputs.shaft_gear(plan.on_shaft) == plan.to_gear:
                 self._clamp_at_handover = self.clamp_torque_nm(inputs)
-                self._flare = _FlareMu()
-                self._off_hold_mm = None
-                self._flare_t0 = None
                 self._output_torque_pre = self._torque_est
                 self._torque_est_hist = []
                 seq.preselect_confirmed(clock)
@@ -667,12 +600,6 @@ class TcuController:
             if lead_s > 0.0:  # on-coming clutch ramp ahead of the motor by the actuator lag difference
                 r_c = min(1.0, max(0.0, (seq.elapsed(clock) + lead_s) / seq.timing.torque_phase_s))
                 t_on = self._handover_torques(inputs, plan.from_gear, plan.to_gear, r_c)[1]
-            off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
-            flare_control = self.config.torque_phase_flare_control
-            if flare_control:
-                self._flare_update(inputs, off_slip)
-                if self._flare_t0 is None and off_slip > self.config.torque_phase_flare_deadband_rad_s:
-                    self._flare_t0 = clock
             # the actuators lag their targets (≈ 25 ms + rate limit): after the ramps, hold until
             # the off-going clutch is *measured* below the kiss point, so the speed change starts
             # together with the inertia-phase references (bounded by release_settle_s)
@@ -683,15 +610,8 @@ class TcuController:
             # inertia-phase control. (The handover is then incomplete; the inertia phase starts
             # bumpless from the torques commanded now.)
             if self.config.start_inertia_on_measured_slip:
-                flare_max = (self.config.torque_phase_flare_max_rad_s if flare_control
-                             else self.config.locked_slip_rad_s)
-                released = released or off_slip < -self.config.locked_slip_rad_s or off_slip > flare_max
-            if flare_control and self._flare.seen and inputs.clutch_validity.valid:
-                # after a flare the on-coming clutch carries the load: the off-going one is released
-                # once it holds next to nothing, not only at the kiss point (its last 0.2 mm take
-                # ≈ 60 ms behind the actuator lag)
-                off_nm = self.clutch_map.torque_nm(inputs.clutch_position_mm(plan.off_shaft))
-                released = released or (ratio >= 1.0 and off_nm <= 0.02 * max(t_on, 0.0))
+                off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
+                released = released or abs(off_slip) > self.config.locked_slip_rad_s
             settled = released or seq.elapsed(clock) >= seq.timing.torque_phase_s + seq.timing.release_settle_s
             if ratio < 1.0 or not settled:
                 # off-going capacity: the ramp, but never below what it carries quasi-statically
@@ -700,7 +620,6 @@ class TcuController:
                 clutch = {plan.on_shaft: t_on,
                           plan.off_shaft: max((1.0 - ratio) * self._clamp_at_handover, hold)}
                 positions = {k: self._position(v) for k, v in clutch.items()}
-                positions[plan.on_shaft] = self._position(t_on / self._flare.k)
                 self._slip_ref = self._slip(inputs, plan.to_gear)
                 self._torque_ref = self._torque_est
                 self._torque_est_hist.append(self._torque_est)
@@ -713,20 +632,10 @@ class TcuController:
             # jump there (≈ 50 N·m seen on upshift_1_2) would offset the whole reference
             hist = self._torque_est_hist
             t_o_start = sum(hist) / len(hist) if hist else self._torque_est
-            if self._flare_t0 is not None:
-                # the shift is felt from the flare on, when the off-going clutch let go: the inertia
-                # phase's target counts from there, so its references are shorter by the wait
-                late = clock - self._flare_t0
-                ipc = self.ipc
-                ipc.duration_s = max(self.config.min_inertia_reference_s, ipc.duration_s - late)
-                if ipc.torque_duration_s is not None:
-                    ipc.torque_duration_s = max(ipc.duration_s, ipc.torque_duration_s - late)
             self.ipc.start(clock, self._slip(inputs, plan.to_gear), self._torque_est, t_in, t_on,
                            self.cal.road_load_torque_nm(inputs.wheel_speed_rad_s),
                            driver_input_torque_nm=inputs.driver_torque_nm,
                            reference_output_torque_nm=t_o_start)
-            flaring = flare_control and off_slip > self.config.torque_phase_flare_deadband_rad_s
-            self._off_hold_mm = inputs.clutch_position_mm(plan.off_shaft) if flaring else None
             seq.torque_handover_done(clock)
 
         if seq.phase is ShiftPhase.INERTIA_PHASE:
@@ -747,18 +656,7 @@ class TcuController:
             blend = self.config.slip_compensation_blend_s
             w = min(1.0, seq.elapsed(clock) / blend) if blend > 0 else 1.0
             f = 1.0 + w * (self.clutch_map.slip_factor(self._clutch_slip(inputs, plan.on_shaft)) - 1.0)
-            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm / (f * self._flare.k)),
-                         plan.off_shaft: 0.0}
-            if self._off_hold_mm is not None:  # released from where it was after a flare
-                off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
-                rel_s = self.config.torque_phase_flare_release_s
-                a_off = seq.elapsed(clock) / rel_s if rel_s > 0.0 else 1.0
-                if off_slip > self.config.locked_slip_rad_s and a_off < 1.0:
-                    kiss = self.cal.clutch.kiss_point_mm
-                    positions[plan.off_shaft] = kiss + (1.0 - a_off) * max(0.0, self._off_hold_mm - kiss)
-                    clutch[plan.off_shaft] = self.clutch_map.torque_nm(positions[plan.off_shaft])
-                else:
-                    self._off_hold_mm = None
+            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm / f), plan.off_shaft: 0.0}
             if not cmd.done:
                 out = self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
                                     input_torque=cmd.input_torque_nm, slip_gear=plan.to_gear)
@@ -797,10 +695,10 @@ class TcuController:
             if (abs(slip_now) <= c.lockup_soft_slip_rad_s or self._sticks_before_next_cycle(slip_now)
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
                 self._lockup_soft_end_s = e
-                self._lockup_from_mm = self._position(min(soft_nm / self._flare.k, clamp_t))
+                self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
                 self._lockup_return_torque(inputs, clock, slip_now, stuck=True)
             else:
-                on_mm = self._position(soft_nm / self._flare.k)
+                on_mm = self._position(soft_nm)
                 self._lockup_return_torque(inputs, clock, slip_now, stuck=False)
         if self._lockup_soft_end_s is not None:
             e_c = e - self._lockup_soft_end_s

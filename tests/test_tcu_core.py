@@ -523,25 +523,3 @@ def test_observer_estimate_outside_physics_is_a_fault_not_an_input(controller_fa
     assert out.faults.plausibility
     assert abs(out.output_torque_estimate_nm) <= bound
     assert c.observer_fault_count == 1
-
-
-def test_flare_fit_finds_the_clutch_mu_scale_from_the_input_side():
-    """In a torque-phase flare both clutches slip: T_in − J_in ω̇_in = k·(map torques) gives k."""
-    from tcu_service.core import _FlareMu
-
-    j_in, k_true = NOMINAL.input_inertia_kg_m2, 0.81
-    fit = _FlareMu()
-    fit.update(0.0, 300.0, 200.0, None, j_in, (0.6, 1.0))
-    assert fit.k == 1.0 and not fit.seen  # no flare sample: the map is trusted
-    w = 300.0
-    for i in range(1, 5):
-        t_map = 150.0 + 20.0 * i  # on-coming + off-going map torque at the measured positions
-        rate = 400.0 - 50.0 * i  # engine flaring
-        w += rate * 0.01
-        t_in = k_true * t_map + j_in * rate
-        fit.update(0.01 * i, w, t_in, t_map, j_in, (0.6, 1.0))
-    assert fit.seen and fit.k == pytest.approx(k_true, abs=0.02)
-    strong = _FlareMu()  # a clutch stronger than its map is not raised above the map
-    strong.update(0.0, 300.0, 200.0, None, j_in, (0.6, 1.0))
-    strong.update(0.01, 301.0, 1.3 * 150.0 + j_in * 100.0, 150.0, j_in, (0.6, 1.0))
-    assert strong.k == 1.0
