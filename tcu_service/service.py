@@ -220,12 +220,8 @@ def _sched_note() -> str:
 
 
 def _diag_note(node: TcuNode) -> str:
-    slots = getattr(getattr(node, "diag", None), "slots", None)
-    if slots is None or not slots.units:
-        return ""
-    w = slots.summary()
-    return (f", diagnostic work {w['units']} units p99 {w['work_p99_ms']:.3f} max {w['work_max_ms']:.3f} ms "
-            f"({w['deferred']} deferred to after a tick, {w['overlaps']} overlapping a tick)")
+    line = node.diag.summary_line() if node.diag is not None else ""
+    return f", {line}" if line else ""
 
 
 def _writer(path: str | None) -> can.Listener | None:

@@ -5,12 +5,14 @@ it cannot delay a tick), the cheap per-cycle path of the fault memory (``report_
 from __future__ import annotations
 
 import asyncio
+import io
 import random
 import time
 
 import pytest
 
 from hevcan.diag import ids
+from tcu_service.diag.hook import DiagHook
 from tcu_service.diag.memory import FaultMemory
 from tcu_service.diag.slots import BUDGET_S, GUARD_S, TickSlots, slot_open
 from tcu_service.ticker import Ticker, timerfd_available
@@ -169,8 +171,6 @@ async def test_store_snapshot_is_encoded_in_a_slot_and_flushed_on_close(tmp_path
     import io
     import json
 
-    from tcu_service.diag.hook import DiagHook
-
     loop = asyncio.get_running_loop()
     path = tmp_path / "dtc.json"
     hook = DiagHook(path, log=io.StringIO())
@@ -190,3 +190,17 @@ async def test_store_snapshot_is_encoded_in_a_slot_and_flushed_on_close(tmp_path
     hook.write_vin("WVWZZZ1KZAW000002")  # still waiting for a slot when the TCU stops
     hook.close()
     assert json.loads(path.read_text())["vin"] == "WVWZZZ1KZAW000002"
+
+
+@pytest.mark.asyncio
+async def test_hook_summary_line_reports_the_slot_work(tmp_path) -> None:
+    hook = DiagHook(tmp_path / "dtc.json", log=io.StringIO())
+    assert hook.summary_line() == ""  # no slot scheduler: nothing to report
+    loop = asyncio.get_running_loop()
+    hook.slots = TickSlots(loop, _Clock(0.009))
+    assert hook.summary_line() == ""  # attached but idle
+    hook.slots.submit(lambda: None)
+    for _ in range(10):
+        await asyncio.sleep(0)
+    line = hook.summary_line()
+    assert line.startswith("diagnostic work 1 units p99 ") and "0 overlapping a tick" in line

@@ -377,6 +377,18 @@ class DiagHook:
         self.server_errors = 0
         self._save()
 
+    def summary_line(self) -> str:
+        """One clause for the service's exit line: the diagnostic work done in tick-safe slots.
+
+        Empty when no slot scheduler is attached or no work unit ran.
+        """
+        slots = self.slots
+        if slots is None or not slots.units:
+            return ""
+        w = slots.summary()
+        return (f"diagnostic work {w['units']} units p99 {w['work_p99_ms']:.3f} max {w['work_max_ms']:.3f} ms "
+                f"({w['deferred']} deferred to after a tick, {w['overlaps']} overlapping a tick)")
+
     # ------------------------------------------------------------------ store
     def _restore(self, data: dict) -> None:
         self.memory.load_json(data["memory"])
