@@ -79,6 +79,22 @@ class MessageSpec:
         return self.data_id_list is not None
 
 
+class FrameData(bytearray):
+    """A frame's payload as the transmitter builds it: a ``bytearray`` (what ``can.Message.data``
+    holds) whose deep copy is a plain ``bytearray`` copy.
+
+    python-can's ``virtual`` bus deep-copies every sent ``Message`` once per receiver; for a plain
+    ``bytearray`` :func:`copy.deepcopy` goes through the generic ``__reduce_ex__`` protocol, about
+    two thirds of the copy of a whole frame. The bytes of a ``bytearray`` are ints, so its deep
+    copy is ``bytearray(self)``: the same value, made directly.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict[int, object] | None) -> bytearray:
+        return bytearray(self)
+
+
 class _IntelLayout:
     """Bit packing of one message whose signals are all Intel (little-endian) byte order.
 
@@ -168,12 +184,12 @@ class _IntelLayout:
                 dec_checked += [f"    if not ({lo} <= v{i} <= {hi}):", "        return None"]
         # the decoded dict in signal order, built in one go
         out = "{" + ", ".join(f"{k}: v{i}" for i, k in enumerate(keys)) + "}"
-        ns.update(round=round, bytearray=bytearray, from_bytes=int.from_bytes)
+        ns.update(round=round, bytearray=bytearray, frame_data=FrameData, from_bytes=int.from_bytes)
         src = ["def encode(values):", "    word = 0", *enc_all,
                f"    return bytearray(word.to_bytes({self.length}, 'little'))",
                "def encode_checked(values, counter):", *checks,
                f"    word = {' | '.join(terms) or '0'}",
-               f"    return bytearray(word.to_bytes({self.length}, 'little'))",
+               f"    return frame_data(word.to_bytes({self.length}, 'little'))",
                "def decode(data):", "    word = from_bytes(data, 'little')", *dec,
                f"    return {out}",
                "def decode_checked(data):", "    word = from_bytes(data, 'little')",
@@ -182,7 +198,7 @@ class _IntelLayout:
         #: ``encode(values)`` with every signal (E2E fields included), no range check.
         self.encode: Callable[[Mapping[str, float]], bytearray] = ns["encode"]  # type: ignore[assignment]
         #: ``encode_checked(values, counter)``: user signals range-checked (None if one is out of
-        #: range or NaN), the alive counter from ``counter``, the checksum 0.
+        #: range or NaN), the alive counter from ``counter``, the checksum 0 (a :class:`FrameData`).
         self.encode_checked: Callable[[Mapping[str, float], int], bytearray | None] = ns["encode_checked"]  # type: ignore[assignment]
         self.decode: Callable[[bytes], dict[str, float]] = ns["decode"]  # type: ignore[assignment]
         #: ``decode`` that returns None when a range-checked signal is outside its DBC range.
@@ -467,44 +483,46 @@ class E2ETransmitter:
     (:meth:`CanCodec.fast_encoder`); a frame whose values are complete and in range is packed and
     protected here, anything else goes through :meth:`CanCodec.encode` (which raises the
     :class:`EncodeRangeError` or encodes without a generated layout). The bytes are the same.
+    Each frame's ``data`` is a :class:`FrameData` (a ``bytearray``, cheap for python-can's
+    ``virtual`` bus to copy for its receivers).
     """
 
     def __init__(self, codec: CanCodec) -> None:
         self.codec = codec
         self._counters: dict[str, int] = {}
-        self._fast: dict[str, tuple] = {}
-        #: per message: (values, payload packed with counter 0 and checksum 0) of its last frame
-        self._last: dict[str, tuple[dict[str, float], bytes]] = {}
+        #: per message: [pack, signal names, DataIDList, length, frame ID, values of its last
+        #: frame, that frame's payload packed with counter 0 and checksum 0] (one lookup per frame)
+        self._state: dict[str, list] = {}
 
     def frame(self, name: str, values: Mapping[str, float], timestamp_s: float = 0.0) -> can.Message:
-        fast = self._fast.get(name)
-        if fast is None:
-            fast = self._fast[name] = self.codec.fast_encoder(name)
-        pack, expected, data_id_list, length, frame_id = fast
+        st = self._state.get(name)
+        if st is None:
+            st = self._state[name] = [*self.codec.fast_encoder(name), None, b""]
         counters = self._counters
         counter = counters.get(name, 0)
-        last = self._last.get(name)
-        if last is not None and last[0] == values:  # equal values pack to equal bits: reuse them
-            data: bytearray | bytes | None = bytearray(last[1])
+        data: bytearray | bytes | None
+        if st[5] == values:  # equal values pack to equal bits: reuse them
+            data = FrameData(st[6])
         else:
-            data = pack(values, 0) if pack is not None and values.keys() == expected else None
+            pack = st[0]
+            data = pack(values, 0) if pack is not None and values.keys() == st[1] else None
             if data is not None:
-                self._last[name] = (dict(values), bytes(data))
+                st[5], st[6] = dict(values), bytes(data)
         if data is None:  # a bad value (raises) or no generated layout
-            data = self.codec.encode(name, values, counter)
-        elif data_id_list is not None:
+            data = FrameData(self.codec.encode(name, values, counter))
+        elif st[2] is not None:
             # the alive counter (bits 8..11, no other signal there) goes in after packing
             data[1] |= counter  # type: ignore[index]
-            e2e_p02_protect(data, data_id_list, length=length, increment_counter=False)
+            e2e_p02_protect(data, st[2], length=st[3], increment_counter=False)
         counters[name] = (counter + 1) % COUNTER_MODULO
         if not _PLAIN_MESSAGE_SLOTS:
-            return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, dlc=length,
+            return can.Message(arbitration_id=st[4], data=data, is_extended_id=False, dlc=st[3],
                                timestamp=timestamp_s)
         # what can.Message(arbitration_id=…, data=bytearray, is_extended_id=False, dlc=…,
         # timestamp=…) sets, slot by slot (its __init__ is a third of the frame's cost)
         msg = _new_message(can.Message)
         msg.timestamp = timestamp_s
-        msg.arbitration_id = frame_id
+        msg.arbitration_id = st[4]
         msg.is_extended_id = False
         msg.is_remote_frame = False
         msg.is_error_frame = False
@@ -513,8 +531,8 @@ class E2ETransmitter:
         msg.is_rx = True
         msg.bitrate_switch = False
         msg.error_state_indicator = False
-        msg.data = data if type(data) is bytearray else bytearray(data)
-        msg.dlc = length
+        msg.data = data
+        msg.dlc = st[3]
         return msg
 
     def next_counter(self, name: str) -> int:
