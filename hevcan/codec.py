@@ -513,7 +513,8 @@ class E2ETransmitter:
         elif st[2] is not None:
             # the alive counter (bits 8..11, no other signal there) goes in after packing
             data[1] |= counter  # type: ignore[index]
-            e2e_p02_protect(data, st[2], length=st[3], increment_counter=False)
+            # (the packed payload is the DBC length: the CRC covers all of it, length=0)
+            e2e_p02_protect(data, st[2], increment_counter=False)
         counters[name] = (counter + 1) % COUNTER_MODULO
         if not _PLAIN_MESSAGE_SLOTS:
             return can.Message(arbitration_id=st[4], data=data, is_extended_id=False, dlc=st[3],

@@ -191,6 +191,7 @@ class E2EStateMachine:
 
 
 _NODATA, _INIT, _VALID, _INVALID = SmState.NODATA, SmState.INIT, SmState.VALID, SmState.INVALID
+_OK = FrameVerdict.OK
 _ST_OK, _ST_ERROR, _ST_NONEWDATA = E2EProfileStatus.OK, E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA
 
 
@@ -311,6 +312,7 @@ class RxSupervisor:
         #: 11-bit data frames in the DBC, not also one of our own TX IDs
         self._rx_plain = {i: s for i, s in self._rx.items()
                           if not s.spec.is_extended and not s.spec.is_fd and i not in self.own_tx_ids}
+        self._max_delta = self.config.max_delta_counter
         by_id = {sp.frame_id: sp for sp in codec.specs}
         self._own_specs = {i: by_id[i] for i in self.own_tx_ids if i in by_id}
         self.nonewdata_after_cycles = 1.25
@@ -443,15 +445,17 @@ class RxSupervisor:
         ``good_time_s``."""
         spec = rx.spec
         length = spec.length
+        data_id_list = spec.data_id_list
         good = False
         values = None
         if len(data) != length or (dlc is not None and dlc != length):
             verdict = FrameVerdict.LENGTH_ERROR
-        elif spec.data_id_list is not None and not e2e_p02_check(data, spec.data_id_list, length=length):
-            verdict = FrameVerdict.CRC_ERROR  # (CanCodec.check_crc inlined)
+        # (CanCodec.check_crc inlined; the length is the DBC's here, so the CRC covers all of data)
+        elif data_id_list is not None and not e2e_p02_check(data, data_id_list):
+            verdict = FrameVerdict.CRC_ERROR
         else:
-            verdict = FrameVerdict.OK
-            if spec.data_id_list is not None:
+            verdict = _OK
+            if data_id_list is not None:
                 counter = data[1] & 0x0F
                 previous = rx.last_counter
                 rx.last_counter = counter
@@ -459,7 +463,7 @@ class RxSupervisor:
                     delta = (counter - previous) % COUNTER_MODULO
                     if delta == 0:
                         verdict = FrameVerdict.REPEATED
-                    elif delta > self.config.max_delta_counter:
+                    elif delta > self._max_delta:
                         verdict = FrameVerdict.WRONG_SEQUENCE
             if verdict is not FrameVerdict.REPEATED:
                 try:
@@ -473,28 +477,29 @@ class RxSupervisor:
                     good = True
         counts = rx.counts
         counts[verdict] = counts.get(verdict, 0) + 1
-        if good:
+        rx.frames_since_tick += 1
+        rx.last_frame_time_s = t_s
+        if verdict is _OK:
             rx.good_time_s = t_s
-        if verdict is FrameVerdict.OK:
             rx.values = values
             rx.rx_time_s = t_s
+            sm = rx.sm
+            if sm.state is _VALID and sm._ok == sm._steady_ok:
+                # VALID with a window of OKs: one more OK leaves window, counts and state as they
+                # are (what check + _feed would do, without rotating identical entries)
+                rx.ever_valid = True
+                rx.last_valid_time_s = t_s
+                return verdict
         else:
+            if good:
+                rx.good_time_s = t_s
             rx.last_error = verdict
             if verdict is FrameVerdict.CRC_ERROR or verdict is FrameVerdict.LENGTH_ERROR \
                     or verdict is FrameVerdict.RANGE_ERROR:
                 self._e2e_errors += 1
             else:
                 self._sequence_errors += 1
-        rx.frames_since_tick += 1
-        rx.last_frame_time_s = t_s
-        sm = rx.sm
-        if verdict is FrameVerdict.OK and sm.state is _VALID and sm._ok == sm._steady_ok:
-            # VALID with a window of OKs: one more OK leaves window, counts and state as they
-            # are (what check + _feed would do, without rotating identical entries)
-            rx.ever_valid = True
-            rx.last_valid_time_s = t_s
-        else:
-            self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
+        self._feed(rx, _VERDICT_TO_STATUS[verdict], t_s)
         return verdict
 
     def _feed(self, rx: MessageRxState, status: E2EProfileStatus, t_s: float) -> None:

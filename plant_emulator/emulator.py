@@ -46,6 +46,7 @@ from .scenario import Scenario
 
 SUPERVISION_CYCLE_MS = 10
 _NAN = math.nan
+_OK = FrameVerdict.OK
 
 
 @fast_init
@@ -180,9 +181,12 @@ class Emulator:
         elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
               and self.safe_state_seen_s is None and not self.holding):
             values = self.rx.rx_state(plantcan.TCU_STATUS).values
-            if values is not None and plantcan.parse_tcu_status(values, self._phase_names).shift_phase == "SAFE_STATE":
+            if values is not None and plantcan.tcu_status_safe_state(values, self._phase_names):
                 self.safe_state_seen_s = t_s - self.scenario_start_s
         c = self._counters
+        if verdict is _OK:  # the common case
+            c.frames_received += 1
+            return verdict
         if verdict is FrameVerdict.ECHO:
             c.echoes += 1
             return verdict

@@ -203,6 +203,12 @@ def parse_tcu_status(v: Mapping[str, float], phase_names: Mapping[int, str] | No
     return TcuStatusInfo(int(v["CurrentGear"]), int(v["TargetGear"]), phase, phase == "SAFE_STATE")
 
 
+def tcu_status_safe_state(v: Mapping[str, float], phase_names: Mapping[int, str]) -> bool:
+    """``parse_tcu_status(v, phase_names).safe_state`` without building the record (the emulator
+    asks it of every TCU_Status frame)."""
+    return phase_names.get(int(v["ShiftPhase"])) == "SAFE_STATE"
+
+
 def parse_tcu_control_debug(v: Mapping[str, float]) -> ControlDebugInfo:
     return ControlDebugInfo(
         float(v["SlipSpeedEstimate"]),

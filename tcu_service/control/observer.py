@@ -210,19 +210,22 @@ class OutputTorqueObserver:
         float
             ``T̂_o = k_o θ̂ + c_o (ω̂_o − ω̂_w)`` (N·m).
         """
-        self._switch(locked_gear)
-        m = self._mode(locked_gear)
+        if locked_gear != self._mode_key:
+            self._switch(locked_gear)
+        m = self._modes.get(locked_gear) or self._mode(locked_gear)
         u = np.array([torque_into_output_nm, road_load_nm, self.frozen_other])
-        zp = m.Ad @ self.z + m.Bd @ u
-        innov = np.array([omega_o_rad_s - zp[0], omega_w_rad_s - zp[1]])
-        self.z = zp + m.L @ innov
+        # ndarray.dot: the same BLAS product as ``@`` (same bits) with less dispatch per call
+        zp = m.Ad.dot(self.z) + m.Bd.dot(u)
+        zp0, zp1 = zp.tolist()[:2]  # plain floats: the same IEEE differences as numpy's scalars
+        z = self.z = zp + m.L.dot(np.array([omega_o_rad_s - zp0, omega_w_rad_s - zp1]))
+        w_o, w_w, theta, d = z.tolist()
         if locked_gear is not None:
             self._since_switch += 1
             if adapt and self._since_switch > self.correction_settle_samples:
                 self._corr_n += 1
                 alpha = max(1.0 / self._corr_n, self.ts_s / self.correction_tau_s) if self.correction_tau_s > 0 else 1.0
-                self._corr_mean += alpha * (float(self.z[3]) - self._corr_mean)
-        return self.output_torque_nm
+                self._corr_mean += alpha * (d - self._corr_mean)
+        return m.k * theta + m.c * (w_o - w_w)
 
     @property
     def output_torque_nm(self) -> float:

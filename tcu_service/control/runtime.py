@@ -158,12 +158,14 @@ class DiscreteController:
             Saturated total command.
         """
         e = np.asarray(e, dtype=float)
-        v = self.C @ self.x + self.D @ e
+        # ndarray.dot: the same BLAS products as ``@`` (same bits) with less dispatch per call
+        x = self.x
+        v = self.C.dot(x) + self.D.dot(e)
         uff = np.zeros(self.noutputs) if u_ff is None else np.asarray(u_ff, dtype=float)
         u = np.minimum(np.maximum(uff + v, lower), upper)
         dv = (u - uff) - v
         self.saturated = dv != 0.0
-        self.x = self.A @ self.x + self.B @ e + self.L @ dv
+        self.x = self.A.dot(x) + self.B.dot(e) + self.L.dot(dv)
         return u
 
 
