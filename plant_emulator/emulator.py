@@ -241,24 +241,28 @@ class Emulator:
         tx = self.tx
         saturate = self._saturate
         out: list[can.Message] = []
-        if has_faults:
-            pending: list[TxFrame] = []
-            for name, spec, cycle_ms, delay_ms, build in due:
-                if k < delay_ms or (k - delay_ms) % cycle_ms:
-                    continue
-                values = saturate(name, build())
-                counter = tx.next_counter(name)
-                pending.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))
-            for fr in faults.process(pending, ts):
-                faults.note_sent(fr)
-                out.append(fr.msg)
-            self._counters.fault_frames = dict(faults.applied)
-        else:
+        sent = self._counters.frames_sent
+        if not has_faults:
+            note_sent = rx.note_sent
             for name, _spec, cycle_ms, delay_ms, build in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
-                out.append(tx.frame(name, saturate(name, build()), t_s))
-        sent = self._counters.frames_sent
+                msg = tx.frame(name, saturate(name, build()), t_s)
+                note_sent(msg.arbitration_id, msg.data, t_s)
+                sent[name] = sent.get(name, 0) + 1
+                out.append(msg)
+            return out
+        pending: list[TxFrame] = []
+        for name, spec, cycle_ms, delay_ms, build in due:
+            if k < delay_ms or (k - delay_ms) % cycle_ms:
+                continue
+            values = saturate(name, build())
+            counter = tx.next_counter(name)
+            pending.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))
+        for fr in faults.process(pending, ts):
+            faults.note_sent(fr)
+            out.append(fr.msg)
+        self._counters.fault_frames = dict(faults.applied)
         names = self._name_by_id
         for msg in out:
             rx.note_sent(msg.arbitration_id, msg.data, t_s)

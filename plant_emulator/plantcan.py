@@ -55,14 +55,23 @@ COMMAND_MESSAGES: tuple[str, ...] = (TCU_MOTOR_TORQUE_REQ, TCU_CLUTCH_CMD, TCU_G
 
 
 class Saturator:
-    """Clip physical values to each signal's DBC range (NaN → range minimum)."""
+    """Clip physical values to each signal's DBC range (NaN → range minimum).
+
+    Per message a straight-line clipper is generated once (one test per signal, the bounds as
+    literals) for a dict that holds as many values as the message has signals (what the
+    ``create_*`` builders give); any other dict takes the generic loop (same clipping)."""
 
     def __init__(self, codec: CanCodec) -> None:
         self._ranges = {
             spec.name: {s.name: (s.minimum, s.maximum) for s in spec.signals} for spec in codec.specs
         }
+        self._clip = {name: _clipper(name, ranges) for name, ranges in self._ranges.items()}
 
     def __call__(self, name: str, values: dict[str, float]) -> dict[str, float]:
+        n, clip = self._clip[name]
+        if len(values) == n:
+            clip(values)
+            return values
         ranges = self._ranges[name]
         for key, v in values.items():
             lo, hi = ranges[key]
@@ -71,6 +80,21 @@ class Saturator:
             elif v > hi:
                 values[key] = hi
         return values
+
+
+def _clipper(name: str, ranges: Mapping[str, tuple[float, float]]):
+    """``(number of signals, clip(values))`` of one message: :class:`Saturator`'s loop written out
+    in signal order (a missing key raises ``KeyError`` as the loop does for an unknown one)."""
+    ns: dict[str, object] = {}
+    lines = ["def clip(values):"]
+    for i, (key, (lo, hi)) in enumerate(ranges.items()):
+        ns[f"lo{i}"], ns[f"hi{i}"] = lo, hi
+        lines += [f"    v = values[{key!r}]", f"    if v < lo{i} or v != v:", f"        values[{key!r}] = lo{i}",
+                  f"    elif v > hi{i}:", f"        values[{key!r}] = hi{i}"]
+    if len(lines) == 1:
+        lines.append("    pass")
+    exec(compile("\n".join(lines), f"<saturator {name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
+    return len(ranges), ns["clip"]
 
 
 # ------------------------------------------------------------------------------ TX (plant → TCU)

@@ -208,6 +208,7 @@ class TcuController:
         self._torque_est = 0.0
         # output_torque_bound_nm per pair, for (cal, config, clutch map, its calibration)
         self._bound_memo: tuple[object, object, object, object, dict[int, float]] | None = None
+        self._gear_table: tuple[object, dict[int, tuple[int, float]]] = (None, {})  # see _gear
         self._clock = 0.0  # shift clock: stops while a shift holds on invalid inputs
         self._t_prev: float | None = None
         # commands of the previous cycle (the observer needs the torque applied over the interval)
@@ -343,13 +344,28 @@ class TcuController:
                                             -inputs.clutch_position_mm(s)))
         return inputs.shaft_gear(best)
 
+    def _gear(self, gear: int) -> tuple[int, float]:
+        """``(Calibration.shaft_of_gear(gear), cal.overall_ratio(gear))``, looked up once per
+        calibration object (an unknown gear raises as those do)."""
+        table = self._gear_table
+        if table[0] is not self.cal:
+            cal = self.cal
+            table = self._gear_table = (cal, {g: (Calibration.shaft_of_gear(g), cal.overall_ratio(g))
+                                              for g in range(1, GEAR_COUNT + 1)})
+        entry = table[1].get(gear)
+        if entry is None:
+            return Calibration.shaft_of_gear(gear), self.cal.overall_ratio(gear)
+        return entry
+
     def _slip(self, inputs: TcuInputs, gear: int) -> float:
         if gear == 0:
             return 0.0
-        return inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(Calibration.shaft_of_gear(gear))
+        shaft = self._gear(gear)[0]
+        return inputs.engine_speed_rad_s - (inputs.shaft1_speed_rad_s if shaft == 1 else inputs.shaft2_speed_rad_s)
 
     def _output_speed(self, inputs: TcuInputs, gear: int) -> float:
-        return inputs.shaft_speed_rad_s(Calibration.shaft_of_gear(gear)) / self.cal.overall_ratio(gear)
+        shaft, ratio = self._gear(gear)
+        return (inputs.shaft1_speed_rad_s if shaft == 1 else inputs.shaft2_speed_rad_s) / ratio
 
     def _clutch_torque(self, inputs: TcuInputs, clutch: int) -> float:
         """Slipping clutch torque for the observer: the calibrated map at the *measured* position
@@ -381,8 +397,10 @@ class TcuController:
         obs = self._observers[pair]
         w_w = inputs.wheel_speed_rad_s
         road_load = self.cal.road_load_torque_nm(w_w)
-        t_in = inputs.input_torque_nm
-        if seq.phase in (ShiftPhase.TORQUE_PHASE, ShiftPhase.INERTIA_PHASE) and plan is not None:
+        t_in = inputs.engine_torque_nm + inputs.motor_torque_nm  # (inputs.input_torque_nm)
+        phase = seq.phase
+        in_shift = phase is ShiftPhase.TORQUE_PHASE or phase is ShiftPhase.INERTIA_PHASE
+        if in_shift and plan is not None:
             i_off, i_on = self.cal.overall_ratio(plan.from_gear), self.cal.overall_ratio(plan.to_gear)
             t_on = self._clutch_torque(inputs, plan.on_shaft)
             off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
@@ -394,16 +412,16 @@ class TcuController:
                 w_o = self._output_speed(inputs, plan.to_gear)
                 tau, locked = i_off * self._clutch_torque(inputs, plan.off_shaft) + i_on * t_on, None
         else:
-            w_o = self._output_speed(inputs, gear)
-            tau, locked = self.cal.overall_ratio(gear) * t_in, gear
+            shaft, ratio = self._gear(gear)
+            w_o = (inputs.shaft1_speed_rad_s if shaft == 1 else inputs.shaft2_speed_rad_s) / ratio
+            tau, locked = ratio * t_in, gear
         if pair != self._obs_pair:
             guess = self._torque_est if self._obs_pair is not None else tau
             obs.reset(w_o, w_w, guess)
             self._obs_pair = pair
         # the wheel-side correction that the inertia phase freezes is learnt in steady locked
         # driving only, not from the torque phase (τ there comes from the clutch map)
-        adapt = seq.phase not in (ShiftPhase.TORQUE_PHASE, ShiftPhase.INERTIA_PHASE)
-        est = obs.update(w_o, w_w, tau, road_load, locked_gear=locked, adapt=adapt)
+        est = obs.update(w_o, w_w, tau, road_load, locked, not in_shift)
         bound = self.output_torque_bound_nm(pair)
         self._observer_fault = not (math.isfinite(est) and abs(est) <= bound)
         if self._observer_fault:
@@ -499,7 +517,7 @@ class TcuController:
         positions = {1: 0.0, 2: 0.0}
         gears = {1: 0, 2: 0}
         if g != 0:
-            s = Calibration.shaft_of_gear(g)
+            s = self._gear(g)[0]
             clutch[s] = self.clamp_torque_nm(inputs)
             positions[s] = self._position(clutch[s])
             gears[s] = g
@@ -527,7 +545,7 @@ class TcuController:
         if seq.current_gear == 0 and seq.phase is ShiftPhase.FIXED_GEAR and inputs.shafts_validity.valid:
             seq.current_gear = self._detect_gear(inputs)
         self._observe(inputs)
-        if seq.shifting and not r.inputs_ok and self._last is not None:
+        if not r.inputs_ok and seq.shifting and self._last is not None:
             # a shift in progress continues only with valid inputs: hold the last commands, stop
             # the shift clock (the 100 ms rule of the ladder ends this in SAFE_STATE)
             out = replace(self._last, faults=r.faults, cycle_overruns=r.cycle_overruns,

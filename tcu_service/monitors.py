@@ -229,9 +229,14 @@ class InterArrivalMonitor:
 
     def tick(self, t_s: float) -> MonitorResult:
         """End of a TCU cycle: reset the per-cycle frame counts; the current (held) fault flag."""
-        for a in self._ids.values():
+        hold = self.hold_s
+        fault = False
+        for a in self._ids.values():  # (the loop of fault(), with the reset)
             a.this_cycle = 0
-        return _PLAIN[(self.fault(t_s), False)]
+            fault_s = a.last_fault_s
+            if fault_s is not None and t_s - fault_s <= hold:
+                fault = True
+        return _PLAIN[(fault, False)]
 
     def fault(self, t_s: float) -> bool:
         hold = self.hold_s
@@ -477,33 +482,50 @@ class TcuMonitors:
         timing = self.interarrival.tick(t_s).fault
         v = inputs.vehicle_speed_m_s
         wheels = getattr(inputs, "wheel_speeds_m_s", None) or (v, v, v, v)  # per wheel (carstate)
-        plaus = self._note("plausibility", self.wheel_shaft.check(
-            wheels, ((inputs.shaft1_speed_rad_s, inputs.shaft1_gear), (inputs.shaft2_speed_rad_s, inputs.shaft2_gear)),
-            valid=inputs.wheels_validity.valid and inputs.shafts_validity.valid))
-        plaus |= self._note("plausibility", self.motor_engine.check(
-            inputs.motor_speed_rad_s, inputs.engine_speed_rad_s,
-            valid=inputs.motor_validity.valid and inputs.engine_validity.valid))
+        engine_ok = inputs.engine_validity.valid
+        shafts_ok = inputs.shafts_validity.valid
+        s1, s2 = inputs.shaft1_speed_rad_s, inputs.shaft2_speed_rad_s
+        first = self.first_reason
+        # (each result's fault is noted as _note does, in the same order)
+        r = self.wheel_shaft.check(wheels, ((s1, inputs.shaft1_gear), (s2, inputs.shaft2_gear)),
+                                   valid=inputs.wheels_validity.valid and shafts_ok)
+        plaus = r.fault
+        if plaus and "plausibility" not in first:
+            first["plausibility"] = r.detail or "plausibility"
+        r = self.motor_engine.check(inputs.motor_speed_rad_s, inputs.engine_speed_rad_s,
+                                    valid=inputs.motor_validity.valid and engine_ok)
+        if r.fault:
+            plaus = True
+            if "plausibility" not in first:
+                first["plausibility"] = r.detail or "plausibility"
         actuator = False
         # without the previous cycle's commands (start-up), and for ACTUATOR_GRACE_CYCLES after
         # they become known, the checks are skipped and the reference models follow the
         # measurement, so they start from where the clutch is
         self._commanded_cycles = self._commanded_cycles + 1 if last_outputs is not None else 0
         clutch_ok = inputs.clutch_validity.valid and self._commanded_cycles > ACTUATOR_GRACE_CYCLES
-        slip_known = inputs.engine_validity.valid and inputs.shafts_validity.valid
+        slip_known = engine_ok and shafts_ok
         w_in = inputs.input_speed_rad_s
-        for k, meas, shaft_speed in ((1, inputs.clutch1_position_mm, inputs.shaft1_speed_rad_s),
-                                     (2, inputs.clutch2_position_mm, inputs.shaft2_speed_rad_s)):
+        tracking, stuck = self.tracking, self.stuck
+        for k, meas, shaft_speed in ((1, inputs.clutch1_position_mm, s1), (2, inputs.clutch2_position_mm, s2)):
             cmd = last_outputs.clutch_target_mm(k) if last_outputs is not None else meas
-            actuator |= self._note("actuator", self.tracking[k].check(t_s, cmd, meas, clutch_ok))
-            slip = w_in - shaft_speed if slip_known else None
-            actuator |= self._note("actuator", self.stuck[k].check(t_s, cmd, meas, slip, clutch_ok))
+            r = tracking[k].check(t_s, cmd, meas, clutch_ok)
+            if r.fault:
+                actuator = True
+                if "actuator" not in first:
+                    first["actuator"] = r.detail or "actuator"
+            r = stuck[k].check(t_s, cmd, meas, w_in - shaft_speed if slip_known else None, clutch_ok)
+            if r.fault:
+                actuator = True
+                if "actuator" not in first:
+                    first["actuator"] = r.detail or "actuator"
+        if not (timing or plaus or actuator):
+            return _CLEAR_FLAGS  # the common case (frozen, shared)
         reason = ""
         for bit, on in (("actuator", actuator), ("plausibility", plaus), ("timing", timing)):
             if on:
-                reason = self.first_reason.get(bit, bit)
+                reason = first.get(bit, bit)
                 break
-        if not (timing or plaus or actuator):
-            return _CLEAR_FLAGS  # the common case (frozen, shared)
         return MonitorFlags(timing, plaus, actuator, reason)
 
 
