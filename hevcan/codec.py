@@ -491,13 +491,15 @@ class E2ETransmitter:
         self.codec = codec
         self._counters: dict[str, int] = {}
         #: per message: [pack, signal names, DataIDList, length, frame ID, values of its last
-        #: frame, that frame's payload packed with counter 0 and checksum 0] (one lookup per frame)
+        #: frame, that frame's payload packed with counter 0 and checksum 0, number of signals]
+        #: (one lookup per frame)
         self._state: dict[str, list] = {}
 
     def frame(self, name: str, values: Mapping[str, float], timestamp_s: float = 0.0) -> can.Message:
         st = self._state.get(name)
         if st is None:
-            st = self._state[name] = [*self.codec.fast_encoder(name), None, b""]
+            pack, names, data_id_list, length, frame_id = self.codec.fast_encoder(name)
+            st = self._state[name] = [pack, names, data_id_list, length, frame_id, None, b"", len(names)]
         counters = self._counters
         counter = counters.get(name, 0)
         data: bytearray | bytes | None
@@ -505,7 +507,12 @@ class E2ETransmitter:
             data = FrameData(st[6])
         else:
             pack = st[0]
-            data = pack(values, 0) if pack is not None and values.keys() == st[1] else None
+            data = None
+            if pack is not None and len(values) == st[7]:
+                try:  # as many values as signals and every signal found: exactly the message's
+                    data = pack(values, 0)
+                except KeyError:
+                    data = None
             if data is not None:
                 st[5], st[6] = dict(values), bytes(data)
         if data is None:  # a bad value (raises) or no generated layout

@@ -749,21 +749,35 @@ class Plant:
         kp, span_inv, ff, lin, cub = self._map
         locked = self._locked
         base1 = base2 = 0.0
+        # (_mu_temp and the forward-rolling branch of _road_load written out: the same operations)
         if locked[0]:
             if x1 > kp:
                 s = (x1 - kp) * span_inv
-                base1 = self._mu_temp(self._temp[0]) * self._friction_scale[0] * ff * (lin * s + cub * s * s * s)
+                f = 1.0 + self._mu_kt * (self._temp[0] - self._mu_tref)
+                if f < self._mu_fmin:
+                    f = self._mu_fmin
+                elif f > self._mu_fmax:
+                    f = self._mu_fmax
+                base1 = (self._mu0_nr * f) * self._friction_scale[0] * ff * (lin * s + cub * s * s * s)
         elif x1 > kp:
             return False
         if locked[1]:
             if x2 > kp:
                 s = (x2 - kp) * span_inv
-                base2 = self._mu_temp(self._temp[1]) * self._friction_scale[1] * ff * (lin * s + cub * s * s * s)
+                f = 1.0 + self._mu_kt * (self._temp[1] - self._mu_tref)
+                if f < self._mu_fmin:
+                    f = self._mu_fmin
+                elif f > self._mu_fmax:
+                    f = self._mu_fmax
+                base2 = (self._mu0_nr * f) * self._friction_scale[1] * ff * (lin * s + cub * s * s * s)
         elif x2 > kp:
             return False
         w = self._w
         ww = self._ww
-        t_load = self._road_load(ww)
+        if ww >= self._roll_eps:
+            t_load = self._load_const + self._load_roll + self._load_aero * ww * ww
+        else:
+            t_load = self._road_load(ww)
         wo = w[3]
         d0 = wo - ww
         h_jo = topo.h_jo

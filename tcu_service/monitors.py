@@ -124,6 +124,8 @@ OK_RESULT = MonitorResult(False, False)
 #: the four results without a detail, shared (frozen): (fault, raw) → MonitorResult
 _PLAIN = {(f, r): MonitorResult(f, r) for f in (False, True) for r in (False, True)}
 _PLAIN[(False, False)] = OK_RESULT
+#: the same, indexed [fault][raw]
+_PLAIN_BY = ((_PLAIN[(False, False)], _PLAIN[(False, True)]), (_PLAIN[(True, False)], _PLAIN[(True, True)]))
 
 
 class Debounce:
@@ -200,6 +202,8 @@ class InterArrivalMonitor:
         self.hold_s = hold_s
         self._ids = {i: _Arrivals(short=deque(maxlen=window)) for i in frame_ids}
         self.last_detection: tuple[int, str, float] | None = None  # (id, "flood"/"injection", t)
+        #: where a detection's reason is noted under "timing" (first one kept), if anywhere
+        self.reasons: dict[str, str] | None = None
 
     def on_frame(self, frame_id: int, t_s: float) -> MonitorResult:
         a = self._ids.get(frame_id)
@@ -217,12 +221,15 @@ class InterArrivalMonitor:
             a.injections += 1
             return self._detect(frame_id, a, "injection", t_s, short)
         fault_s = a.last_fault_s
-        return _PLAIN[(fault_s is not None and t_s - fault_s <= self.hold_s, short)]
+        return _PLAIN_BY[fault_s is not None and t_s - fault_s <= self.hold_s][short]
 
     def _detect(self, frame_id: int, a: _Arrivals, what: str, t_s: float, raw: bool) -> MonitorResult:
         a.last_fault_s = t_s
         self.last_detection = (frame_id, what, t_s)
-        return MonitorResult(True, raw, f"{what} on 0x{frame_id:03X}")
+        detail = f"{what} on 0x{frame_id:03X}"
+        if self.reasons is not None:
+            self.reasons.setdefault("timing", detail)
+        return MonitorResult(True, raw, detail)
 
     def _active(self, a: _Arrivals, t_s: float) -> bool:
         return a.last_fault_s is not None and t_s - a.last_fault_s <= self.hold_s
@@ -465,13 +472,10 @@ class TcuMonitors:
         engage_s = STUCK_OPEN_ENGAGE_S if stuck_open_check else math.inf
         self.stuck = {k: ClutchStuckMonitor(kiss_mm=kiss_mm, engage_s=engage_s) for k in (1, 2)}
         self.first_reason: dict[str, str] = {}
+        self.interarrival.reasons = self.first_reason  # a detection notes its reason there
         self._commanded_cycles = 0  # consecutive cycles with known previous commands
-
-    def on_frame(self, frame_id: int, t_s: float) -> MonitorResult:
-        r = self.interarrival.on_frame(frame_id, t_s)
-        if r.fault and r.detail:
-            self.first_reason.setdefault("timing", r.detail)
-        return r
+        #: ``on_frame(frame_id, t_s)``: the inter-arrival monitor's, called directly (per frame)
+        self.on_frame = self.interarrival.on_frame
 
     def _note(self, bit: str, r: MonitorResult) -> bool:
         if r.fault and bit not in self.first_reason:
