@@ -209,6 +209,7 @@ class TcuController:
         # output_torque_bound_nm per pair, for (cal, config, clutch map, its calibration)
         self._bound_memo: tuple[object, object, object, object, dict[int, float]] | None = None
         self._gear_table: tuple[object, dict[int, tuple[int, float]]] = (None, {})  # see _gear
+        self._last_position: tuple[object, object, float, float, float] = (None, None, math.nan, math.nan, 0.0)
         self._clock = 0.0  # shift clock: stops while a shift holds on invalid inputs
         self._t_prev: float | None = None
         # commands of the previous cycle (the observer needs the torque applied over the interval)
@@ -323,8 +324,18 @@ class TcuController:
 
     def _position(self, torque_nm: float) -> float:
         """Actuator position for a clutch torque (plain map; the inertia phase divides the torque
-        by the calibrated μ(slip) factor itself, faded in after the handover)."""
-        return self.clutch_map.position_mm(torque_nm)
+        by the calibrated μ(slip) factor itself, faded in after the handover).
+
+        The map is a pure function of the torque: the last torque's position is kept and given
+        again for an equal torque of the same map (a clamp torque often repeats cycle to cycle)."""
+        cmap = self.clutch_map
+        last = self._last_position
+        if (last[3] == torque_nm and last[0] is cmap and last[1] is cmap.cal
+                and last[2] == cmap.below_kiss_mm):
+            return last[4]
+        pos = cmap.position_mm(torque_nm)
+        self._last_position = (cmap, cmap.cal, cmap.below_kiss_mm, torque_nm, pos)
+        return pos
 
     @staticmethod
     def _clutch_slip(inputs: TcuInputs, clutch: int) -> float:
