@@ -195,16 +195,15 @@ class TraceRecorder(Observer):
         bound = self._bound
         if bound is None or bound[0] is not engine.emulator:
             bound = self._bind(engine.emulator)
-        emu, values, hcu, mcu, cas, tss = bound
-        self._steps.append((values(), emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback,
-                            self._tcu))
+        emu, values, hcu, mcu, cas, tss, append = bound
+        append((values(), emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback, self._tcu))
 
     def _bind(self, emu) -> tuple:
         """The emulator's parts read every millisecond (looked up once per run)."""
         plant = emu.plant
         values = plant.trace_values if hasattr(plant, "trace_values") else (
             lambda: _truth_tuple(plant.truth(), self._fields))
-        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard)
+        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard, self._steps.append)
         return self._bound
 
     def trace(self) -> Trace:
@@ -331,7 +330,9 @@ class Lockstep:
         observers = self.observers
         frame_obs = [o for o in observers if type(o).on_tcu_frame is not Observer.on_tcu_frame]
         cycle_obs = [o for o in observers if type(o).on_tcu_cycle is not Observer.on_tcu_cycle]
-        step_obs = [o for o in observers if type(o).on_step is not Observer.on_step]
+        step_hooks = [o.on_step for o in observers if type(o).on_step is not Observer.on_step]
+        # the one step observer of a bench run (the trace) called directly, without the loop
+        step_hook = step_hooks[0] if len(step_hooks) == 1 else None
         faults = self._plant_faults
         tcu_side = self._tcu_side
         period = self.tcu_period_ms
@@ -384,8 +385,11 @@ class Lockstep:
                             tcu_send(msg)
                     for o in cycle_obs:
                         o.on_tcu_cycle(self, t, tx)
-                for o in step_obs:
-                    o.on_step(self, k, t)
+                if step_hook is not None:
+                    step_hook(self, k, t)
+                else:
+                    for hook in step_hooks:
+                        hook(self, k, t)
                 self.steps_done = k + 1
                 if progress is not None and k % 500 == 0:
                     progress(t)

@@ -115,6 +115,8 @@ class OutputTorqueObserver:
         self.poles_rad_s = tuple(poles_rad_s)
         self._modes: dict[int | None, ObserverMode] = dict(modes)
         self.z = np.zeros(4)
+        self._u = np.zeros(3)  # buffers of update(): input (τ, T_load, frozen), innovation
+        self._innov = np.zeros(2)
         self.frozen_other = 0.0  # wheel-side (road-load) correction while slipping, frozen (N·m)
         self._mode_key: int | None = None
         self.correction_tau_s = float(correction_tau_s)
@@ -213,11 +215,18 @@ class OutputTorqueObserver:
         if locked_gear != self._mode_key:
             self._switch(locked_gear)
         m = self._modes.get(locked_gear) or self._mode(locked_gear)
-        u = np.array([torque_into_output_nm, road_load_nm, self.frozen_other])
-        # ndarray.dot: the same BLAS product as ``@`` (same bits) with less dispatch per call
+        # the input and innovation vectors are written into buffers kept for it (same values as
+        # new arrays); ndarray.dot is the same BLAS product as ``@`` (same bits), less dispatch
+        u = self._u
+        u[0] = torque_into_output_nm
+        u[1] = road_load_nm
+        u[2] = self.frozen_other
         zp = m.Ad.dot(self.z) + m.Bd.dot(u)
         zp0, zp1 = zp.tolist()[:2]  # plain floats: the same IEEE differences as numpy's scalars
-        z = self.z = zp + m.L.dot(np.array([omega_o_rad_s - zp0, omega_w_rad_s - zp1]))
+        innov = self._innov
+        innov[0] = omega_o_rad_s - zp0
+        innov[1] = omega_w_rad_s - zp1
+        z = self.z = zp + m.L.dot(innov)
         w_o, w_w, theta, d = z.tolist()
         if locked_gear is not None:
             self._since_switch += 1
