@@ -502,7 +502,7 @@ class E2ETransmitter:
             st = self._state[name] = [pack, names, data_id_list, length, frame_id, None, b"", len(names)]
         counters = self._counters
         counter = counters.get(name, 0)
-        data: bytearray | bytes | None
+        data: bytearray | None
         if st[5] == values:  # equal values pack to equal bits: reuse them
             data = FrameData(st[6])
         else:
@@ -519,7 +519,7 @@ class E2ETransmitter:
             data = FrameData(self.codec.encode(name, values, counter))
         elif st[2] is not None:
             # the alive counter (bits 8..11, no other signal there) goes in after packing
-            data[1] |= counter  # type: ignore[index]
+            data[1] |= counter
             # (the packed payload is the DBC length: the CRC covers all of it, length=0)
             e2e_p02_protect(data, st[2], increment_counter=False)
         counters[name] = (counter + 1) % COUNTER_MODULO

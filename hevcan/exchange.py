@@ -61,18 +61,19 @@ class Exchange(Protocol):
 
 
 class _Port:
-    __slots__ = ("_exchange", "_peers", "_queue", "name")
+    __slots__ = ("_exchange", "_listeners", "_peers", "_queue", "name")
 
     def __init__(self, name: str, exchange: FrameExchange) -> None:
         self.name = name
         self._exchange = exchange
+        self._listeners = exchange._listeners  # the exchange's list itself (add_listener shows here)
         self._queue: list[can.Message] = []
         self._peers: tuple[_Port, ...] = ()  # every other port (kept by the exchange)
 
     def send(self, msg: can.Message) -> None:
         for port in self._peers:
             port._queue.append(msg)
-        for listener in self._exchange._listeners:
+        for listener in self._listeners:
             listener.on_message_received(msg)
 
     def drain(self) -> list[can.Message]:

@@ -164,7 +164,7 @@ class Debounce:
 # ----------------------------------------------------------------------------------------------
 # inter-arrival
 # ----------------------------------------------------------------------------------------------
-@dataclass
+@dataclass(slots=True)
 class _Arrivals:
     last_s: float | None = None
     this_cycle: int = 0
@@ -209,12 +209,12 @@ class InterArrivalMonitor:
         a = self._ids.get(frame_id)
         if a is None:
             return OK_RESULT
-        a.this_cycle += 1
+        n = a.this_cycle = a.this_cycle + 1
         last = a.last_s
         short = last is not None and (t_s - last) < self.min_interval_s
         a.last_s = t_s
         a.short.append(1 if short else 0)
-        if a.this_cycle > self.flood_per_cycle:
+        if n > self.flood_per_cycle:
             a.floods += 1
             return self._detect(frame_id, a, "flood", t_s, short)
         if short and sum(a.short) >= self.short_to_flag:
