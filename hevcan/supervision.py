@@ -536,7 +536,7 @@ class RxSupervisor:
             ):
                 rx.missing_cycles += 1
                 self._feed(rx, E2EProfileStatus.NONEWDATA, t_s)
-            elif rx.sm.state is SmState.VALID and rx.values is not None:
+            elif rx.sm.state is _VALID and rx.values is not None:
                 rx.last_valid_time_s = t_s
             rx.frames_since_tick = 0
 

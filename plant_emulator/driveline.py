@@ -986,6 +986,13 @@ class Plant:
             0.5 * self._k * th * th, self._damp, self._road, self._sync_heat,
         )
 
+    def truth_frame_values(self) -> tuple[float, float, float, float]:
+        """``(output_torque_nm, slip2_rad_s, vehicle_accel_m_s2, clutch_energy_j)`` of :meth:`truth`
+        (what the PLANT_Truth frame carries), without building the snapshot."""
+        w = self._w
+        heat = self._heat
+        return self._t_o, w[0] - w[2], self._accel, heat[0] + heat[1]
+
     def trace_values(self) -> tuple:
         """The :data:`TRACE_TRUTH_FIELDS` of :meth:`truth_values`, in that order (cheaper still:
         what a 1 ms trace row needs, without the energy balance terms)."""

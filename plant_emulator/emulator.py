@@ -131,6 +131,8 @@ class Emulator:
             plantcan.TSS_SHAFTS: lambda: plantcan.create_tss_shafts(self._sensors()),
             plantcan.PLANT_TRUTH: lambda: plantcan.create_plant_truth(self.plant.truth()),
         }
+        if hasattr(self.plant, "truth_frame_values"):  # the four values without the whole snapshot
+            builders[plantcan.PLANT_TRUTH] = lambda: plantcan.create_plant_truth_values(*self.plant.truth_frame_values())
         self._schedule = []
         for name in plantcan.TX_MESSAGES:
             spec = self.codec.spec(name)

@@ -154,6 +154,17 @@ def create_plant_truth(truth: PlantTruth) -> dict[str, float]:
     }
 
 
+def create_plant_truth_values(output_torque_nm: float, clutch2_slip_rad_s: float, vehicle_accel_m_s2: float,
+                              clutch_energy_j: float) -> dict[str, float]:
+    """:func:`create_plant_truth` from the four values (``Plant.truth_frame_values``)."""
+    return {
+        "OutputShaftTorque": output_torque_nm,
+        "Clutch2Slip": clutch2_slip_rad_s,
+        "VehicleAccel": vehicle_accel_m_s2,
+        "ClutchEnergy": clutch_energy_j,
+    }
+
+
 # ------------------------------------------------------------------------------ RX (TCU → plant)
 @fast_init
 @dataclass(frozen=True)
