@@ -587,14 +587,32 @@ class Plant:
         locked = self._locked
         dirs = self._dir
         # --- actuators ------------------------------------------------------------------------
-        x1 = self._clutch[0].step(u.clutch1_position_cmd_mm, h)
-        x2 = self._clutch[1].step(u.clutch2_position_cmd_mm, h)
-        te = self._engine.step(u.engine_torque_request_nm, 0.0, self._te_max, h)
+        # an actuator at rest on its command (not stuck, step constants for this h) is not
+        # stepped: its step would return the position / torque unchanged
+        c1, c2 = self._clutch
+        cmd = u.clutch1_position_cmd_mm
+        x1 = c1.position_mm
+        if not (x1 == cmd and c1.stuck_at_mm is None and c1._h == h):
+            x1 = c1.step(cmd, h)
+        cmd = u.clutch2_position_cmd_mm
+        x2 = c2.position_mm
+        if not (x2 == cmd and c2.stuck_at_mm is None and c2._h == h):
+            x2 = c2.step(cmd, h)
+        eng = self._engine
+        req = u.engine_torque_request_nm
+        te = eng.torque_nm
+        if not (te == req and 0.0 <= req <= self._te_max and eng._h == h):
+            te = eng.step(req, 0.0, self._te_max, h)
         w_in = w[0]
         aw = w_in if w_in >= 0.0 else -w_in
         lim = self._tm_max if aw * self._tm_max <= self._p_max else self._p_max / aw
         self._tm_limit = lim
-        t_in = te + self._motor.step(u.motor_torque_request_nm, -lim, lim, h)
+        mot = self._motor
+        req = u.motor_torque_request_nm
+        tm = mot.torque_nm
+        if not (tm == req and -lim <= req <= lim and mot._h == h):
+            tm = mot.step(req, -lim, lim, h)
+        t_in = te + tm
         # --- synchronizers (state machine only when something is to do) -----------------------
         s1, s2 = self._syn
         g1t, g2t = u.shaft1_gear_target, u.shaft2_gear_target
