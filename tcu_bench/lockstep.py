@@ -344,13 +344,16 @@ class Lockstep:
         emu_rx, emu_step = emulator.on_message, emulator.step
         tcu_rx, tcu_step = tcu.on_message, tcu.step
         cycle_add = cycle_times.append
+        plant_pending = False  # a frame may wait on the plant's port (drained only then)
         wall0 = time.perf_counter()
         k0 = self.steps_done
         try:
             for k in range(k0, k0 + n_steps):
                 t = k / 1000.0
-                for msg in plant_drain():
-                    emu_rx(msg, t)
+                if plant_pending:  # only the TCU's and the injector's sends reach the plant's port
+                    plant_pending = False
+                    for msg in plant_drain():
+                        emu_rx(msg, t)
                 for msg in emu_step(t):
                     if faults is not None and not msg.is_error_frame and faults.send_error(msg, t) is not None:
                         continue  # the plant's send() raised: the frame never reached the bus
@@ -362,6 +365,7 @@ class Lockstep:
                             msg.channel = self.injector_channel
                         msg.timestamp = t
                         inj_port.send(msg)
+                        plant_pending = True
                 if k % period == 0:
                     rx_blocked = any(ks.tcu_rx_blocked(t) for ks in tcu_side) if tcu_side else False
                     c0 = clock()
@@ -383,6 +387,7 @@ class Lockstep:
                         for msg in tx:
                             msg.timestamp = t
                             tcu_send(msg)
+                            plant_pending = True
                     for o in cycle_obs:
                         o.on_tcu_cycle(self, t, tx)
                 if step_hook is not None:

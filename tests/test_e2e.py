@@ -125,3 +125,31 @@ def test_decode_checked_is_decode_plus_the_dbc_range_check(codec: CanCodec) -> N
                 assert got is None, spec.name
                 seen_none += 1
     assert seen_ok > 100 and seen_none > 100
+
+
+def test_frames_deep_copy_to_plain_equal_payloads_on_a_virtual_bus(codec: CanCodec, nominal_values) -> None:
+    """A transmitted frame's payload is a bytearray whose deep copy (what python-can's ``virtual``
+    bus makes for each receiver) is a plain bytearray with the same bytes; the sender's frame
+    keeps its own payload."""
+    import copy
+    import uuid
+
+    import can
+
+    from hevcan.codec import FrameData
+
+    tx = E2ETransmitter(codec)
+    name = "TCU_ClutchCmd"
+    msg = tx.frame(name, nominal_values[name], 0.5)
+    assert isinstance(msg.data, bytearray) and isinstance(msg.data, FrameData)
+    dup = copy.deepcopy(msg.data)
+    assert type(dup) is bytearray and dup == msg.data and dup is not msg.data
+    channel = f"test_{uuid.uuid4().hex}"
+    with can.Bus(interface="virtual", channel=channel) as sender, \
+            can.Bus(interface="virtual", channel=channel) as receiver:
+        sender.send(msg)
+        got = receiver.recv(timeout=1.0)
+    assert got is not None and type(got.data) is bytearray
+    assert bytes(got.data) == bytes(msg.data) == codec.encode(name, nominal_values[name], 0)
+    got.data[2] ^= 0xFF  # the receiver's copy is its own
+    assert bytes(msg.data) == codec.encode(name, nominal_values[name], 0)

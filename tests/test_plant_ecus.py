@@ -250,3 +250,24 @@ def test_plant_tx_values_saturate_instead_of_failing(codec: CanCodec, coastdown)
         {"CurrentGear": 1, "TargetGear": 2, "ShiftPhase": 3}, plantcan.shift_phase_names(codec)))
     assert plantcan.parse_tcu_status({"CurrentGear": 1, "TargetGear": 2, "ShiftPhase": 3},
                                      plantcan.shift_phase_names(codec)).shift_phase == "INERTIA_PHASE"
+
+
+def test_saturator_written_out_clips_like_the_loop(codec: CanCodec) -> None:
+    """The generated per-message clipper gives what the generic loop gives (in range, out of
+    range on either side, NaN), for every message the plant sends."""
+    import math
+    import random
+
+    sat = plantcan.Saturator(codec)
+    rng = random.Random(5)
+    for name in plantcan.TX_MESSAGES:
+        ranges = {s.name: (s.minimum, s.maximum) for s in codec.spec(name).signals}
+        for _ in range(50):
+            values = {}
+            for key, (lo, hi) in ranges.items():
+                span = (hi - lo) if math.isfinite(hi - lo) else 1e3
+                values[key] = rng.choice([math.nan, lo - 1.0, hi + 1.0, lo + rng.random() * span, lo, hi])
+            want = {k: (lo if (v < lo or v != v) else hi if v > hi else v)
+                    for k, v in values.items() for lo, hi in [ranges[k]]}
+            got = sat(name, dict(values))
+            assert got == want, name
