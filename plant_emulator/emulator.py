@@ -206,7 +206,7 @@ class Emulator:
 
         While :attr:`holding`, the supervision runs, the actuators follow valid commands and the
         frames are sent (driveline, scenario and faults wait at scenario time 0)."""
-        k = int(round(t_s * 1000.0))
+        k = round(t_s * 1000.0)  # (an int: round() of a float without ndigits)
         rx = self.rx
         if k % SUPERVISION_CYCLE_MS == 0 and k != self._last_tick_ms:
             rx.tick(t_s)

@@ -163,6 +163,12 @@ _BOOL_INDEX = (_INDEX["clutch1_fault"], _INDEX["clutch2_fault"])
 _INT_INDEX = (_INDEX["shaft1_gear"], _INDEX["shaft2_gear"])
 
 
+#: 1.5·2^52 and the bound below which ``(q + _ROUND_MAGIC) - _ROUND_MAGIC == round(q)`` (see
+#: :func:`_plain_measure`)
+_ROUND_MAGIC = 6755399441055744.0
+_ROUND_LIMIT = 2.0 ** 50
+
+
 def _plain_measure(std: dict[str, float], inline_gauss: bool):
     """``f(raw, rng)`` → the readings' field dict when no sensor fault is set: the noise draws
     in ``std`` order, quantisation and the bool/int fields of :meth:`SensorModel.measure_values`,
@@ -190,10 +196,17 @@ def _plain_measure(std: dict[str, float], inline_gauss: bool):
     if std and inline_gauss:
         lines.append("    rng.gauss_next = gn")
     items = []
+    # quantisation round(v / r) * r with the rounding done in float arithmetic: adding and
+    # subtracting 1.5·2^52 rounds a double of magnitude < 2^51 to the nearest integer, ties to
+    # even — round()'s integer, as a float, without the int object (the same value and sign, a
+    # test checks it); NaN, ±inf and huge quotients take round() itself (which raises as before)
+    ns["RM"], ns["RL"] = _ROUND_MAGIC, _ROUND_LIMIT
     for i, (name, res) in enumerate(zip(SENSOR_NAMES, _RES_BY_INDEX)):
         if res is not None:
             ns[f"r{i}"] = res
-            expr = f"round(v{i} / r{i}) * r{i}"
+            lines.append(f"    q = v{i} / r{i}")
+            lines.append(f"    v{i} = ((q + RM) - RM if -RL < q < RL else round(q)) * r{i}")
+            expr = f"v{i}"
         elif i in _BOOL_INDEX:
             expr = f"bool(v{i})"
         elif i in _INT_INDEX:

@@ -702,3 +702,41 @@ def test_shuffle_mode_frequency_and_damping_in_second_gear():
     assert log_dec == pytest.approx(2 * math.pi * zeta / math.sqrt(1 - zeta**2), rel=0.05)
     print(f"shuffle 2nd gear: ω_d {2 * math.pi / period:.2f} rad/s (analytic {wd:.2f}), "
           f"log decrement {log_dec:.3f} (analytic {2 * math.pi * zeta / math.sqrt(1 - zeta**2):.3f})")
+
+
+def test_sensor_fast_path_quantises_like_round():
+    """The no-fault readings (generated code, rounding in float arithmetic) equal the generic
+    path's ``round(v / r) * r`` — value and sign — on random values, exact ties and values near
+    zero, and NaN still raises as round() does."""
+    import random
+
+    from plant_emulator.sensors import _BOOL_INDEX, _INT_INDEX, _RES_BY_INDEX, SENSOR_NAMES, _plain_measure
+
+    plain = _plain_measure({}, True)  # no noise: quantisation only
+    rng = random.Random(11)
+    for _ in range(20000):
+        raw = []
+        for i, res in enumerate(_RES_BY_INDEX):
+            if res is None:
+                raw.append(rng.randint(0, 1) if i in _BOOL_INDEX else rng.randint(0, 6))
+            else:
+                kind = rng.randrange(4)
+                if kind == 0:
+                    raw.append(rng.uniform(-9000.0, 9000.0))
+                elif kind == 1:
+                    raw.append((rng.randint(-40000, 40000) + 0.5) * res)  # an exact tie
+                elif kind == 2:
+                    raw.append(rng.uniform(-res, res))  # around zero (sign of the zero)
+                else:
+                    raw.append(rng.choice([0.0, -0.0, 1e15, -1e15]))
+        got = plain(tuple(raw), None)
+        for i, (name, res) in enumerate(zip(SENSOR_NAMES, _RES_BY_INDEX)):
+            if res is not None:
+                want = round(raw[i] / res) * res
+                assert got[name] == want and math.copysign(1.0, got[name]) == math.copysign(1.0, want), (name, raw[i])
+            elif i not in _BOOL_INDEX and i not in _INT_INDEX:
+                assert got[name] == raw[i]
+    raw = [0.0] * len(SENSOR_NAMES)
+    raw[0] = math.nan
+    with pytest.raises(ValueError):
+        plain(tuple(raw), None)
