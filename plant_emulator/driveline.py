@@ -599,19 +599,19 @@ class Plant:
         if not (x2 == cmd and c2.stuck_at_mm is None and c2._h == h):
             x2 = c2.step(cmd, h)
         eng = self._engine
-        req = u.engine_torque_request_nm
+        te_req = u.engine_torque_request_nm
         te = eng.torque_nm
-        if not (te == req and 0.0 <= req <= self._te_max and eng._h == h):
-            te = eng.step(req, 0.0, self._te_max, h)
+        if not (te == te_req and 0.0 <= te_req <= self._te_max and eng._h == h):
+            te = eng.step(te_req, 0.0, self._te_max, h)
         w_in = w[0]
         aw = w_in if w_in >= 0.0 else -w_in
         lim = self._tm_max if aw * self._tm_max <= self._p_max else self._p_max / aw
         self._tm_limit = lim
         mot = self._motor
-        req = u.motor_torque_request_nm
+        tm_req = u.motor_torque_request_nm
         tm = mot.torque_nm
-        if not (tm == req and -lim <= req <= lim and mot._h == h):
-            tm = mot.step(req, -lim, lim, h)
+        if not (tm == tm_req and -lim <= tm_req <= lim and mot._h == h):
+            tm = mot.step(tm_req, -lim, lim, h)
         t_in = te + tm
         # --- synchronizers (state machine only when something is to do) -----------------------
         s1, s2 = self._syn
