@@ -587,14 +587,32 @@ class Plant:
         locked = self._locked
         dirs = self._dir
         # --- actuators ------------------------------------------------------------------------
-        x1 = self._clutch[0].step(u.clutch1_position_cmd_mm, h)
-        x2 = self._clutch[1].step(u.clutch2_position_cmd_mm, h)
-        te = self._engine.step(u.engine_torque_request_nm, 0.0, self._te_max, h)
+        # an actuator at rest on its command (not stuck, step constants for this h) is not
+        # stepped: its step would return the position / torque unchanged
+        c1, c2 = self._clutch
+        cmd = u.clutch1_position_cmd_mm
+        x1 = c1.position_mm
+        if not (x1 == cmd and c1.stuck_at_mm is None and c1._h == h):
+            x1 = c1.step(cmd, h)
+        cmd = u.clutch2_position_cmd_mm
+        x2 = c2.position_mm
+        if not (x2 == cmd and c2.stuck_at_mm is None and c2._h == h):
+            x2 = c2.step(cmd, h)
+        eng = self._engine
+        te_req = u.engine_torque_request_nm
+        te = eng.torque_nm
+        if not (te == te_req and 0.0 <= te_req <= self._te_max and eng._h == h):
+            te = eng.step(te_req, 0.0, self._te_max, h)
         w_in = w[0]
         aw = w_in if w_in >= 0.0 else -w_in
         lim = self._tm_max if aw * self._tm_max <= self._p_max else self._p_max / aw
         self._tm_limit = lim
-        t_in = te + self._motor.step(u.motor_torque_request_nm, -lim, lim, h)
+        mot = self._motor
+        tm_req = u.motor_torque_request_nm
+        tm = mot.torque_nm
+        if not (tm == tm_req and -lim <= tm_req <= lim and mot._h == h):
+            tm = mot.step(tm_req, -lim, lim, h)
+        t_in = te + tm
         # --- synchronizers (state machine only when something is to do) -----------------------
         s1, s2 = self._syn
         g1t, g2t = u.shaft1_gear_target, u.shaft2_gear_target
@@ -749,21 +767,35 @@ class Plant:
         kp, span_inv, ff, lin, cub = self._map
         locked = self._locked
         base1 = base2 = 0.0
+        # (_mu_temp and the forward-rolling branch of _road_load written out: the same operations)
         if locked[0]:
             if x1 > kp:
                 s = (x1 - kp) * span_inv
-                base1 = self._mu_temp(self._temp[0]) * self._friction_scale[0] * ff * (lin * s + cub * s * s * s)
+                f = 1.0 + self._mu_kt * (self._temp[0] - self._mu_tref)
+                if f < self._mu_fmin:
+                    f = self._mu_fmin
+                elif f > self._mu_fmax:
+                    f = self._mu_fmax
+                base1 = (self._mu0_nr * f) * self._friction_scale[0] * ff * (lin * s + cub * s * s * s)
         elif x1 > kp:
             return False
         if locked[1]:
             if x2 > kp:
                 s = (x2 - kp) * span_inv
-                base2 = self._mu_temp(self._temp[1]) * self._friction_scale[1] * ff * (lin * s + cub * s * s * s)
+                f = 1.0 + self._mu_kt * (self._temp[1] - self._mu_tref)
+                if f < self._mu_fmin:
+                    f = self._mu_fmin
+                elif f > self._mu_fmax:
+                    f = self._mu_fmax
+                base2 = (self._mu0_nr * f) * self._friction_scale[1] * ff * (lin * s + cub * s * s * s)
         elif x2 > kp:
             return False
         w = self._w
         ww = self._ww
-        t_load = self._road_load(ww)
+        if ww >= self._roll_eps:
+            t_load = self._load_const + self._load_roll + self._load_aero * ww * ww
+        else:
+            t_load = self._road_load(ww)
         wo = w[3]
         d0 = wo - ww
         h_jo = topo.h_jo
@@ -971,6 +1003,13 @@ class Plant:
                    + self._jv * ww * ww),
             0.5 * self._k * th * th, self._damp, self._road, self._sync_heat,
         )
+
+    def truth_frame_values(self) -> tuple[float, float, float, float]:
+        """``(output_torque_nm, slip2_rad_s, vehicle_accel_m_s2, clutch_energy_j)`` of :meth:`truth`
+        (what the PLANT_Truth frame carries), without building the snapshot."""
+        w = self._w
+        heat = self._heat
+        return self._t_o, w[0] - w[2], self._accel, heat[0] + heat[1]
 
     def trace_values(self) -> tuple:
         """The :data:`TRACE_TRUTH_FIELDS` of :meth:`truth_values`, in that order (cheaper still:

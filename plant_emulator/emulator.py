@@ -46,6 +46,7 @@ from .scenario import Scenario
 
 SUPERVISION_CYCLE_MS = 10
 _NAN = math.nan
+_OK = FrameVerdict.OK
 
 
 @fast_init
@@ -130,6 +131,8 @@ class Emulator:
             plantcan.TSS_SHAFTS: lambda: plantcan.create_tss_shafts(self._sensors()),
             plantcan.PLANT_TRUTH: lambda: plantcan.create_plant_truth(self.plant.truth()),
         }
+        if hasattr(self.plant, "truth_frame_values"):  # the four values without the whole snapshot
+            builders[plantcan.PLANT_TRUTH] = lambda: plantcan.create_plant_truth_values(*self.plant.truth_frame_values())
         self._schedule = []
         for name in plantcan.TX_MESSAGES:
             spec = self.codec.spec(name)
@@ -180,9 +183,12 @@ class Emulator:
         elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
               and self.safe_state_seen_s is None and not self.holding):
             values = self.rx.rx_state(plantcan.TCU_STATUS).values
-            if values is not None and plantcan.parse_tcu_status(values, self._phase_names).shift_phase == "SAFE_STATE":
+            if values is not None and plantcan.tcu_status_safe_state(values, self._phase_names):
                 self.safe_state_seen_s = t_s - self.scenario_start_s
         c = self._counters
+        if verdict is _OK:  # the common case
+            c.frames_received += 1
+            return verdict
         if verdict is FrameVerdict.ECHO:
             c.echoes += 1
             return verdict
@@ -200,7 +206,7 @@ class Emulator:
 
         While :attr:`holding`, the supervision runs, the actuators follow valid commands and the
         frames are sent (driveline, scenario and faults wait at scenario time 0)."""
-        k = int(round(t_s * 1000.0))
+        k = round(t_s * 1000.0)  # (an int: round() of a float without ndigits)
         rx = self.rx
         if k % SUPERVISION_CYCLE_MS == 0 and k != self._last_tick_ms:
             rx.tick(t_s)
@@ -237,24 +243,28 @@ class Emulator:
         tx = self.tx
         saturate = self._saturate
         out: list[can.Message] = []
-        if has_faults:
-            pending: list[TxFrame] = []
-            for name, spec, cycle_ms, delay_ms, build in due:
-                if k < delay_ms or (k - delay_ms) % cycle_ms:
-                    continue
-                values = saturate(name, build())
-                counter = tx.next_counter(name)
-                pending.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))
-            for fr in faults.process(pending, ts):
-                faults.note_sent(fr)
-                out.append(fr.msg)
-            self._counters.fault_frames = dict(faults.applied)
-        else:
+        sent = self._counters.frames_sent
+        if not has_faults:
+            note_sent = rx.note_sent
             for name, _spec, cycle_ms, delay_ms, build in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
-                out.append(tx.frame(name, saturate(name, build()), t_s))
-        sent = self._counters.frames_sent
+                msg = tx.frame(name, saturate(name, build()), t_s)
+                note_sent(msg.arbitration_id, msg.data, t_s)
+                sent[name] = sent.get(name, 0) + 1
+                out.append(msg)
+            return out
+        pending: list[TxFrame] = []
+        for name, spec, cycle_ms, delay_ms, build in due:
+            if k < delay_ms or (k - delay_ms) % cycle_ms:
+                continue
+            values = saturate(name, build())
+            counter = tx.next_counter(name)
+            pending.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))
+        for fr in faults.process(pending, ts):
+            faults.note_sent(fr)
+            out.append(fr.msg)
+        self._counters.fault_frames = dict(faults.applied)
         names = self._name_by_id
         for msg in out:
             rx.note_sent(msg.arbitration_id, msg.data, t_s)

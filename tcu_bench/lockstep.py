@@ -195,16 +195,15 @@ class TraceRecorder(Observer):
         bound = self._bound
         if bound is None or bound[0] is not engine.emulator:
             bound = self._bind(engine.emulator)
-        emu, values, hcu, mcu, cas, tss = bound
-        self._steps.append((values(), emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback,
-                            self._tcu))
+        emu, values, hcu, mcu, cas, tss, append = bound
+        append((values(), emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback, self._tcu))
 
     def _bind(self, emu) -> tuple:
         """The emulator's parts read every millisecond (looked up once per run)."""
         plant = emu.plant
         values = plant.trace_values if hasattr(plant, "trace_values") else (
             lambda: _truth_tuple(plant.truth(), self._fields))
-        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard)
+        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard, self._steps.append)
         return self._bound
 
     def trace(self) -> Trace:
@@ -331,7 +330,9 @@ class Lockstep:
         observers = self.observers
         frame_obs = [o for o in observers if type(o).on_tcu_frame is not Observer.on_tcu_frame]
         cycle_obs = [o for o in observers if type(o).on_tcu_cycle is not Observer.on_tcu_cycle]
-        step_obs = [o for o in observers if type(o).on_step is not Observer.on_step]
+        step_hooks = [o.on_step for o in observers if type(o).on_step is not Observer.on_step]
+        # the one step observer of a bench run (the trace) called directly, without the loop
+        step_hook = step_hooks[0] if len(step_hooks) == 1 else None
         faults = self._plant_faults
         tcu_side = self._tcu_side
         period = self.tcu_period_ms
@@ -343,13 +344,16 @@ class Lockstep:
         emu_rx, emu_step = emulator.on_message, emulator.step
         tcu_rx, tcu_step = tcu.on_message, tcu.step
         cycle_add = cycle_times.append
+        plant_pending = False  # a frame may wait on the plant's port (drained only then)
         wall0 = time.perf_counter()
         k0 = self.steps_done
         try:
             for k in range(k0, k0 + n_steps):
                 t = k / 1000.0
-                for msg in plant_drain():
-                    emu_rx(msg, t)
+                if plant_pending:  # only the TCU's and the injector's sends reach the plant's port
+                    plant_pending = False
+                    for msg in plant_drain():
+                        emu_rx(msg, t)
                 for msg in emu_step(t):
                     if faults is not None and not msg.is_error_frame and faults.send_error(msg, t) is not None:
                         continue  # the plant's send() raised: the frame never reached the bus
@@ -361,6 +365,7 @@ class Lockstep:
                             msg.channel = self.injector_channel
                         msg.timestamp = t
                         inj_port.send(msg)
+                        plant_pending = True
                 if k % period == 0:
                     rx_blocked = any(ks.tcu_rx_blocked(t) for ks in tcu_side) if tcu_side else False
                     c0 = clock()
@@ -382,10 +387,14 @@ class Lockstep:
                         for msg in tx:
                             msg.timestamp = t
                             tcu_send(msg)
+                            plant_pending = True
                     for o in cycle_obs:
                         o.on_tcu_cycle(self, t, tx)
-                for o in step_obs:
-                    o.on_step(self, k, t)
+                if step_hook is not None:
+                    step_hook(self, k, t)
+                else:
+                    for hook in step_hooks:
+                        hook(self, k, t)
                 self.steps_done = k + 1
                 if progress is not None and k % 500 == 0:
                     progress(t)
