@@ -150,6 +150,7 @@ async def _run_realtime(config: RunConfig, scenario) -> RunResult:
     out = node.last_outputs
     result.info["tcu_cycle_overruns"] = stats.overruns
     result.info["e2e_errors"] = out.e2e_error_count if out is not None else None
+    result.info["observer_bound_faults"] = node.controller.observer_fault_count
     result.kpis = compute_run_kpis(result)
     result.kpis["bench_wall_time_s"] = round(wall, 3)
     result.kpis["emulator_wall_time_s"] = round(emu_result.wall_time_s, 3)

@@ -95,7 +95,8 @@ Run facts
     ``tcu_cycle_overruns`` / ``tcu_e2e_errors`` (the TCU's ``CycleOverruns`` / ``E2EErrorCount``)
     unless given; ``safe_state`` is true if any row is ``SAFE_STATE``. ``sim_time_s`` is the
     simulated duration, ``wall_time_s`` the wall time of the run loop (set-up excluded). The bench
-    adds a few non-trace keys after these (``emulator_commands_rejected``, ``overrides``,
+    adds a few non-trace keys after these (``emulator_commands_rejected``, ``observer_bound_faults``
+    = cycles whose output-torque estimate lay outside the physical bound, ``overrides``,
     ``realtime``, ``tcu_step_p99_ms``/``tcu_step_max_ms`` = wall-clock compute time of
     ``TcuNode.step`` in lockstep; tick lateness in real time).
 """

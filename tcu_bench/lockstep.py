@@ -490,6 +490,9 @@ def compute_run_kpis(result: RunResult) -> dict[str, Any]:
         e2e_errors=result.info.get("e2e_errors"),
     )
     out["emulator_commands_rejected"] = result.info.get("emulator_commands_rejected")
+    # cycles whose output-torque estimate lay outside what the clutches and the motor can produce
+    # (the TCU raises FaultPlausibility and re-initialises the observer): 0 in a healthy run
+    out["observer_bound_faults"] = result.info.get("observer_bound_faults")
     out["realtime"] = result.config.realtime
     out["overrides"] = list(result.config.all_overrides())
     return out
@@ -515,6 +518,7 @@ def run_config(config: RunConfig, *, scenario=None, listeners: Iterable[MessageL
                        engine.wall_time_s)
     result.info["emulator_commands_rejected"] = emulator.counters.commands_rejected
     result.info["emulator_intrusions"] = emulator.counters.intrusions
+    result.info["observer_bound_faults"] = tcu.controller.observer_fault_count
     result.kpis = compute_run_kpis(result)
     if engine.cycle_times_s:
         result.kpis["tcu_step_p99_ms"] = round(engine.cycle_percentile_ms(0.99), 3)

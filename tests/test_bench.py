@@ -253,6 +253,7 @@ def test_nominal_shift_completed_without_faults(nominal_kpis):
     assert k["tcu_cycle_overruns"] == 0
     assert k["e2e_errors"] == 0
     assert k["emulator_commands_rejected"] == 0
+    assert k["observer_bound_faults"] == 0
 
 
 def test_nominal_inertia_phase_duration(nominal_kpis):
@@ -410,3 +411,30 @@ def test_realtime_run(tmp_path):
     assert k["realtime"] is True
     assert math.isclose(k["sim_time_s"], 3.5, abs_tol=0.05)
     assert k["shift_completed"] is True
+
+
+def test_observer_bound_faults_counts_cycles_outside_the_physical_bound(monkeypatch):
+    """A diverging observer is counted in kpis.json (healthy runs report 0, see above)."""
+    from tcu_bench import lockstep as L
+
+    class Diverging:
+        def __init__(self, obs) -> None:
+            self.obs = obs
+
+        def update(self, *a, **k):
+            return 5.0e5  # far beyond what any clutch or motor can put into the output shaft
+
+        def __getattr__(self, name):
+            return getattr(self.obs, name)
+
+    make = L.make_tcu_node
+
+    def make_diverging(controller, ff_error):
+        node = make(controller, ff_error)
+        ctl = node.controller
+        ctl._observers = {g: Diverging(o) for g, o in ctl._observers.items()}  # noqa: SLF001
+        return node
+
+    monkeypatch.setattr(L, "make_tcu_node", make_diverging)
+    k = L.run_case("upshift_1_2", duration_s=0.2).kpis
+    assert k["observer_bound_faults"] >= 1

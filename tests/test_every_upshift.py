@@ -81,6 +81,7 @@ def test_nominal_observer_within_physical_bound(runs, gear):
     bound = TcuController().output_torque_bound_nm(gear)
     est = est[np.isfinite(est)]
     assert est.size and float(np.max(np.abs(est))) < bound
+    assert runs(gear)["observer_bound_faults"] == 0  # the TCU's own count agrees
 
 
 @_xfail({})

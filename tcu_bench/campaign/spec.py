@@ -179,7 +179,7 @@ class CampaignSpec:
 def _known_kpis() -> list[str]:
     from .. import kpis as K
 
-    extra = ("emulator_commands_rejected", "tcu_step_p99_ms", "tcu_step_max_ms",
+    extra = ("emulator_commands_rejected", "observer_bound_faults", "tcu_step_p99_ms", "tcu_step_max_ms",
              "torque_rms_error_second_half_nm", "torque_rms_error_second_half_pct")
     out: list[str] = []
     for k in (*K.KPI_KEYS, *K.EXTRA_KPI_KEYS, *getattr(K, "CAMPAIGN_KPI_KEYS", ()), *extra):
