@@ -73,9 +73,11 @@ def read_inputs(
     # the supervisor's live state; a snapshot (MessageStatus) only for a message that is not valid
     vals: list[Mapping[str, float]] = []
     v: list[InputValidity] = []
+    rx_s: list[float | None] = []
     for name in RX_MESSAGES:
         rx = supervisor.rx_state(name)
         values = rx.values
+        rx_s.append(rx.rx_time_s)  # receive time of the frame whose values these are
         if values is not None and rx.sm.state is SmState.VALID:
             vals.append(values)
             v.append(VALID)
@@ -83,6 +85,7 @@ def read_inputs(
             status = supervisor.status(name)
             vals.append(status.values or _EMPTY)
             v.append(validity(status, t_s, last_error_s.get(name)))
+    engine_rx, shafts_rx = rx_s[1], rx_s[5]
     hcu, ems, mcu, esc, cas, tss = vals
     fl, fr = float(esc.get("WheelSpeedFL", 0.0)), float(esc.get("WheelSpeedFR", 0.0))
     rl, rr = float(esc.get("WheelSpeedRL", 0.0)), float(esc.get("WheelSpeedRR", 0.0))
@@ -115,4 +118,6 @@ def read_inputs(
         shafts_validity=v[5],
         e2e_error_count=supervisor.e2e_error_count,
         wheel_speeds_m_s=wheels_m_s,
+        engine_rx_s=math.nan if engine_rx is None else engine_rx,
+        shafts_rx_s=math.nan if shafts_rx is None else shafts_rx,
     )

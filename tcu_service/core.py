@@ -22,6 +22,9 @@ Commands per phase (clutch k drives input shaft k: odd gears on 1, even on 2):
   which falls to zero exactly at r = 1);
   then hold until CAS measures the off-going clutch below the kiss point (≤ ``release_settle_s``),
   so the speed change starts together with the inertia-phase references (actuator lag ≈ 25 ms).
+  If the engine flares above the off-going shaft first (on-coming clutch short of its share), the
+  clutches' μ scale measured in the flare rescales the on-coming clutch's map for the rest of the
+  shift and the off-going clutch is released from where it is (``CoreConfig.torque_phase_flare_control``).
 * INERTIA_PHASE: ``InertiaPhaseControl.start`` with the torques commanded at the end of the torque
   phase (bumpless), then ``step`` every cycle until ``done``; off-going clutch fully open.
 * LOCKUP (``lockup_s``): soft close (on-coming clutch torque raised at ``lockup_soft_rate_nm_s``
@@ -43,6 +46,7 @@ from dataclasses import dataclass, replace
 from tcu_service.calibration import GEAR_COUNT, NOMINAL, Calibration
 from tcu_service.control.clutchmap import ClutchMap
 from tcu_service.control.designfile import load_designs
+from tcu_service.control.flare import FlareConfig, FlareDetector
 from tcu_service.control.inertia import LOCKUP_SLIP_RAD_S, InertiaPhaseControl
 from tcu_service.control.inputside import InputSideClutchTorque
 from tcu_service.control.observer import OutputTorqueObserver
@@ -114,6 +118,28 @@ class CoreConfig:
     # Bench: 0.02 s; 0.015 s: torque RMS error 51 N·m (late release), 0.025–0.03 s: H∞ ff0.3
     # second-half torque error 5.1–5.6 % (> 5 %). A sensitive calibration (see docs/RESULTS.md).
     torque_phase_clutch_lead_s: float = 0.02
+    # Flare control of the torque phase. The ramps run open loop on the calibrated clutch map, so
+    # with a true μ below the calibration the on-coming clutch carries less than its share and the
+    # off-going one lets go before the handover is complete: the engine flares above the off-going
+    # shaft (ω_in − ω_off > 0 on CAN) and, when the inertia phase then opened the off-going clutch,
+    # the output torque fell by i_off·T_off within ≈ 30 ms (1→2 at 164 N·m, μ 0.243: 2068 → 1204 N·m,
+    # peak jerk 36 m/s³). While the engine flares both clutches slip, so the input side measures
+    # their true torque: ``T_in − J_in ω̇_in = k (T_map,on + T_map,off)`` (engine + motor actual
+    # torque, engine speed, the map at the measured positions) gives the clutches' μ scale ``k``
+    # (least squares over the flare samples, bounded to ``FlareConfig.mu_bounds``). The
+    # on-coming command is divided by ``k`` from then on, to the end of the shift (the inertia
+    # phase's commands stay in N·m of true torque; the position is for ``T/k``), the inertia phase
+    # starts on a flare only above ``torque_phase_flare_max_rad_s`` (the engine pulled *below* the
+    # off-going shaft starts it at the usual ``locked_slip_rad_s``), and the off-going clutch is
+    # released from its measured position over ``torque_phase_flare_release_s`` while the engine
+    # still flares above its shaft (it then still pushes the output; open at once when it does not).
+    # The flare is detected on frames of one instant only and confirmed over consecutive cycles
+    # (``tcu_service.control.flare``): in real time the latest engine and shaft-speed frames can be
+    # a cycle apart, which reads as a 1.4 rad/s flare of an accelerating first-gear car.
+    torque_phase_flare_control: bool = True
+    torque_phase_flare: FlareConfig = FlareConfig()
+    torque_phase_flare_max_rad_s: float = 5.0
+    torque_phase_flare_release_s: float = 0.03
     min_inertia_reference_s: float = 0.15
     slip_compensation_blend_s: float = 0.10
     reference_anchor_samples: int = 4  # output-torque reference starts at the mean of this many estimates
@@ -228,6 +254,9 @@ class TcuController:
         self._was_started = False
         self._damping_gain: dict[int, float] = {}
         self._torque_est_hist: list[float] = []  # torque-phase estimates (reference anchor)
+        # torque-phase flare (same-instant samples, confirmed) and the μ scale it measures
+        self._flare = FlareDetector(self.config.torque_phase_flare, self.cal.input_inertia_kg_m2)
+        self._off_hold_mm: float | None = None  # off-going release after a flare: from here
         self._observer_fault = False  # this cycle's estimate was outside the physical bound
         self.observer_fault_count = 0
 
@@ -258,6 +287,17 @@ class TcuController:
         # the on-coming clutch never carries more than is put in: T_c,on > T_in would already pull
         # the engine down (start the speed change) against the still-stuck off-going clutch
         return t_in, ratio * min(t_on_end, t_in)
+
+    def _flare_update(self, inputs: TcuInputs, off_shaft: int) -> None:
+        """One cycle of the torque-phase flare detection and fit (``CoreConfig.torque_phase_flare``)."""
+        if not (inputs.engine_validity.valid and inputs.shafts_validity.valid):
+            return
+        w_off = inputs.shaft_speed_rad_s(off_shaft)
+        # the map torque only for a sample that can be a flare sample (it is this snapshot's slip)
+        flaring = inputs.input_speed_rad_s - w_off > self._flare.config.deadband_rad_s
+        measured = flaring and inputs.clutch_validity.valid and inputs.motor_validity.valid
+        self._flare.update(self._clock, inputs.input_speed_rad_s, inputs.engine_rx_s, w_off, inputs.shafts_rx_s,
+                           inputs.input_torque_nm, self._clutch_torque_on_input(inputs) if measured else None)
 
     def _sticks_before_next_cycle(self, slip_rad_s: float) -> bool:
         """The measured slip and its rate (input-side tracker) reach zero before the next cycle's
@@ -577,6 +617,8 @@ class TcuController:
         if seq.phase is ShiftPhase.PRESELECT:
             if inputs.shaft_gear(plan.on_shaft) == plan.to_gear:
                 self._clamp_at_handover = self.clamp_torque_nm(inputs)
+                self._flare = FlareDetector(self.config.torque_phase_flare, self.cal.input_inertia_kg_m2)
+                self._off_hold_mm = None
                 self._output_torque_pre = self._torque_est
                 self._torque_est_hist = []
                 seq.preselect_confirmed(clock)
@@ -600,6 +642,11 @@ class TcuController:
             if lead_s > 0.0:  # on-coming clutch ramp ahead of the motor by the actuator lag difference
                 r_c = min(1.0, max(0.0, (seq.elapsed(clock) + lead_s) / seq.timing.torque_phase_s))
                 t_on = self._handover_torques(inputs, plan.from_gear, plan.to_gear, r_c)[1]
+            flare_control = self.config.torque_phase_flare_control
+            if flare_control:
+                self._flare_update(inputs, plan.off_shaft)
+                if ratio >= 1.0:  # ramps done: a flare too large to wait for a second sample
+                    self._flare.confirm_large(self.config.torque_phase_flare_max_rad_s)
             # the actuators lag their targets (≈ 25 ms + rate limit): after the ramps, hold until
             # the off-going clutch is *measured* below the kiss point, so the speed change starts
             # together with the inertia-phase references (bounded by release_settle_s)
@@ -610,8 +657,25 @@ class TcuController:
             # inertia-phase control. (The handover is then incomplete; the inertia phase starts
             # bumpless from the torques commanded now.)
             if self.config.start_inertia_on_measured_slip:
-                off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
-                released = released or abs(off_slip) > self.config.locked_slip_rad_s
+                if flare_control:
+                    # only on same-instant samples: the engine pulled below its shaft by more than
+                    # a one-cycle skew reads, or a flare beyond the one the handover can still
+                    # catch — confirmed, or once the ramps are done (the phase then only waits
+                    # for the off-going clutch to reach its kiss point)
+                    off_slip = self._flare.slip_rad_s
+                    released = released or (off_slip is not None and (
+                        off_slip < -(self.config.locked_slip_rad_s + self._flare.skew_margin_rad_s)
+                        or ((self._flare.confirmed or ratio >= 1.0)
+                            and off_slip > self.config.torque_phase_flare_max_rad_s)))
+                else:
+                    off_slip = inputs.input_speed_rad_s - inputs.shaft_speed_rad_s(plan.off_shaft)
+                    released = released or abs(off_slip) > self.config.locked_slip_rad_s
+            if flare_control and self._flare.confirmed and inputs.clutch_validity.valid:
+                # after a flare the on-coming clutch carries the load: the off-going one is released
+                # once it holds next to nothing, not only at the kiss point (its last 0.2 mm take
+                # ≈ 60 ms behind the actuator lag)
+                off_nm = self.clutch_map.torque_nm(inputs.clutch_position_mm(plan.off_shaft))
+                released = released or (ratio >= 1.0 and off_nm <= 0.02 * max(t_on, 0.0))
             settled = released or seq.elapsed(clock) >= seq.timing.torque_phase_s + seq.timing.release_settle_s
             if ratio < 1.0 or not settled:
                 # off-going capacity: the ramp, but never below what it carries quasi-statically
@@ -620,6 +684,7 @@ class TcuController:
                 clutch = {plan.on_shaft: t_on,
                           plan.off_shaft: max((1.0 - ratio) * self._clamp_at_handover, hold)}
                 positions = {k: self._position(v) for k, v in clutch.items()}
+                positions[plan.on_shaft] = self._position(t_on / self._flare.mu.k)
                 self._slip_ref = self._slip(inputs, plan.to_gear)
                 self._torque_ref = self._torque_est
                 self._torque_est_hist.append(self._torque_est)
@@ -632,10 +697,20 @@ class TcuController:
             # jump there (≈ 50 N·m seen on upshift_1_2) would offset the whole reference
             hist = self._torque_est_hist
             t_o_start = sum(hist) / len(hist) if hist else self._torque_est
+            if self._flare.t0_s is not None:
+                # the shift is felt from the flare on, when the off-going clutch let go: the inertia
+                # phase's target counts from there, so its references are shorter by the wait
+                late = clock - self._flare.t0_s
+                ipc = self.ipc
+                ipc.duration_s = max(self.config.min_inertia_reference_s, ipc.duration_s - late)
+                if ipc.torque_duration_s is not None:
+                    ipc.torque_duration_s = max(ipc.duration_s, ipc.torque_duration_s - late)
             self.ipc.start(clock, self._slip(inputs, plan.to_gear), self._torque_est, t_in, t_on,
                            self.cal.road_load_torque_nm(inputs.wheel_speed_rad_s),
                            driver_input_torque_nm=inputs.driver_torque_nm,
                            reference_output_torque_nm=t_o_start)
+            flaring = flare_control and self._flare.flaring
+            self._off_hold_mm = inputs.clutch_position_mm(plan.off_shaft) if flaring else None
             seq.torque_handover_done(clock)
 
         if seq.phase is ShiftPhase.INERTIA_PHASE:
@@ -656,7 +731,21 @@ class TcuController:
             blend = self.config.slip_compensation_blend_s
             w = min(1.0, seq.elapsed(clock) / blend) if blend > 0 else 1.0
             f = 1.0 + w * (self.clutch_map.slip_factor(self._clutch_slip(inputs, plan.on_shaft)) - 1.0)
-            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm / f), plan.off_shaft: 0.0}
+            positions = {plan.on_shaft: self._position(cmd.oncoming_clutch_torque_nm / (f * self._flare.mu.k)),
+                         plan.off_shaft: 0.0}
+            if self._off_hold_mm is not None:  # released from where it was after a flare
+                if inputs.engine_validity.valid and inputs.shafts_validity.valid:  # same-instant samples
+                    self._flare.pair.update(inputs.input_speed_rad_s, inputs.engine_rx_s,
+                                            inputs.shaft_speed_rad_s(plan.off_shaft), inputs.shafts_rx_s, clock)
+                off_slip = self._flare.slip_rad_s
+                rel_s = self.config.torque_phase_flare_release_s
+                a_off = seq.elapsed(clock) / rel_s if rel_s > 0.0 else 1.0
+                if off_slip is not None and off_slip > self.config.locked_slip_rad_s and a_off < 1.0:
+                    kiss = self.cal.clutch.kiss_point_mm
+                    positions[plan.off_shaft] = kiss + (1.0 - a_off) * max(0.0, self._off_hold_mm - kiss)
+                    clutch[plan.off_shaft] = self.clutch_map.torque_nm(positions[plan.off_shaft])
+                else:
+                    self._off_hold_mm = None
             if not cmd.done:
                 out = self._outputs(inputs, r, clutch=clutch, positions=positions, gears=gears,
                                     input_torque=cmd.input_torque_nm, slip_gear=plan.to_gear)
@@ -695,10 +784,10 @@ class TcuController:
             if (abs(slip_now) <= c.lockup_soft_slip_rad_s or self._sticks_before_next_cycle(slip_now)
                     or e >= c.lockup_soft_max_s or soft_nm >= clamp_t):
                 self._lockup_soft_end_s = e
-                self._lockup_from_mm = self._position(min(soft_nm, clamp_t))
+                self._lockup_from_mm = self._position(min(soft_nm / self._flare.mu.k, clamp_t))
                 self._lockup_return_torque(inputs, clock, slip_now, stuck=True)
             else:
-                on_mm = self._position(soft_nm)
+                on_mm = self._position(soft_nm / self._flare.mu.k)
                 self._lockup_return_torque(inputs, clock, slip_now, stuck=False)
         if self._lockup_soft_end_s is not None:
             e_c = e - self._lockup_soft_end_s

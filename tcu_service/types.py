@@ -161,6 +161,12 @@ class TcuInputs:
     #: (:class:`tcu_service.monitors.WheelShaftPlausibility`); ``None`` = not supplied (then the
     #: monitors use ``vehicle_speed_m_s`` for all four)
     wheel_speeds_m_s: tuple[float, float, float, float] | None = None
+    #: receive time (s, the snapshot's clock) of the ``EMS_Engine`` and ``TSS_Shafts`` frames
+    #: whose values these are; NaN = not known (a snapshot built without a bus). Frames of one
+    #: sender cycle arrive back to back, so two values are of the same instant only if these are
+    #: close (the torque-phase flare detection compares only such, docs/DESIGN.md §3.3)
+    engine_rx_s: float = math.nan
+    shafts_rx_s: float = math.nan
 
     # derived views, computed once per snapshot (cached_property writes the instance __dict__
     # directly, which a frozen dataclass allows)

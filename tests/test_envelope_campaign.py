@@ -3,8 +3,8 @@
 Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete without SAFE_STATE
 or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
 yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
-Measured: inertia phase 95 / 100 inside 0.32–0.48 s, lock-up slip acceleration 99 / 100 ≤ 100 rad/s²,
-post-lock oscillation 100 / 100; peak jerk 90 / 100, lock-up shock 86 / 100 (strict xfails).
+Measured: inertia phase 95 / 100 inside 0.32–0.48 s, peak jerk 96 / 100 ≤ 10 m/s³, lock-up slip
+acceleration 98 / 100 ≤ 100 rad/s², post-lock oscillation 100 / 100; lock-up shock 91 / 100 (strict xfail).
 """
 
 from __future__ import annotations
@@ -44,14 +44,11 @@ def test_every_case(summary, kpi):
 
 @pytest.mark.parametrize("kpi", [
     "inertia_phase_s",
+    "peak_jerk_m_s3",
     "lockup_slip_accel_rad_s2",
     "post_lock_oscillation_pct",
-    pytest.param("peak_jerk_m_s3", marks=pytest.mark.xfail(strict=True, reason=(
-        "90 % of these 100 cases (1→2: 11 of 20; 58.5 % of 200 in the 1000-case run): the release "
-        "jerk of 1→2 at high torque / low μ, where the off-going clutch lets go before the on-coming "
-        "one carries its share (the torque-phase handover runs open loop on the clutch map)"))),
     pytest.param("lockup_shock_pct", marks=pytest.mark.xfail(strict=True, reason=(
-        "86 % of these 100 cases ≤ 5 % (88.4 % of the 1000-case run, worst 13.4 %): cars whose slip "
+        "91 % of these 100 cases ≤ 5 % (worst of the 1000-case run 13.4 %): cars whose slip "
         "leads or lags its reference far (true μ and J_in off the calibration, high torque) stick "
         "before the torque loop has brought the clutch to the driver torque; 5–8 % mostly"))),
 ])
