@@ -4,7 +4,7 @@ Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete w
 or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
 yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
 Measured: inertia phase 95 / 100 inside 0.32–0.48 s, peak jerk 96 / 100 ≤ 10 m/s³, lock-up slip
-acceleration 98 / 100 ≤ 100 rad/s², post-lock oscillation 100 / 100; lock-up shock 91 / 100 (strict xfail).
+acceleration 99 / 100 ≤ 100 rad/s², post-lock oscillation 100 / 100; lock-up shock 91 / 100 (strict xfail).
 """
 
 from __future__ import annotations

@@ -156,7 +156,8 @@ class InertiaPhaseControl:
                  landing_grace_s: float = 0.08, design: GearPairDesign | None = None,
                  input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0,
                  inertia_estimate: bool = False, input_side_landing_estimated_rad_s2: float = 0.0,
-                 input_side_ramp_s: float = 0.04, final_offset_rad_s: float = 0.0) -> None:
+                 input_side_ramp_s: float = 0.04, final_offset_rad_s: float = 0.0,
+                 stick_inertia_torque_fraction: float = 0.06, end_slip_rate_min_rad_s2: float = 5.0) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -185,6 +186,8 @@ class InertiaPhaseControl:
         self.input_side_landing_estimated_rad_s2 = float(input_side_landing_estimated_rad_s2)
         self.input_side_ramp_s = float(input_side_ramp_s)
         self.final_offset_rad_s = float(final_offset_rad_s)
+        self.stick_inertia_torque_fraction = float(stick_inertia_torque_fraction)
+        self.end_slip_rate_min_rad_s2 = float(end_slip_rate_min_rad_s2)
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
         self.ff_preview_motor_s = self.ff_preview_s + extra[0]
@@ -264,7 +267,7 @@ class InertiaPhaseControl:
                                           torque_duration_s=self.torque_duration_s,
                                           landing_fraction=self.landing_fraction,
                                           profile=self.profile, fall_fraction=self.fall_fraction,
-                                          end_slip_rate_rad_s2=self.end_slip_rate_rad_s2,
+                                          end_slip_rate_rad_s2=self._end_slip_rate(driver_input_torque_nm),
                                           tail_slip_rad_s=self.tail_slip_rad_s,
                                           final_offset_rad_s=self.final_offset_rad_s)
         r = self.reference.sample(0.0)
@@ -282,6 +285,23 @@ class InertiaPhaseControl:
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
         self._done = False
+
+    def _end_slip_rate(self, driver_input_torque_nm: float | None) -> float:
+        """Terminal slip rate of the landing, scheduled with the driver torque (input-side landing only).
+
+        When the clutch sticks, the inertia torque of the slip deceleration ``J_in |ω̇_s|`` that it
+        was carrying above the input torque vanishes; the output torque then moves by about
+        ``i_on J_in |ω̇_s|`` while the input torque returns to the driver's, i.e. a lock-up shock of
+        ``J_in |ω̇_s| / T_d``. At a light load the fixed terminal rate is most of the 5 % limit
+        (25 rad/s² × 0.22 kg·m² = 5.5 N·m = 11 % of 50 N·m), so the rate is
+        ``min(d_end, max(d_min, f · |T_d| / J_in))`` with ``f = stick_inertia_torque_fraction``
+        (``d_end`` from 92 N·m up at the calibration's ``J_in``: the nominal point keeps it).
+        """
+        d = self.end_slip_rate_rad_s2
+        f = self.stick_inertia_torque_fraction
+        if (f <= 0.0 or driver_input_torque_nm is None or d <= 0.0 or not self.input_side_landing_rad_s2 > 0.0):
+            return d
+        return min(d, max(self.end_slip_rate_min_rad_s2, f * abs(driver_input_torque_nm) / self.params.j_in))
 
     def _step_until_stuck(self, u: np.ndarray, r, uff: np.ndarray, tau: float, slip: float) -> InertiaCommand:
         """End of phase by measured slip and slip rate: the slip loop stays closed (the smooth
