@@ -130,7 +130,8 @@ class CoreConfig:
     # on-coming command is divided by ``k`` from then on, to the end of the shift (the inertia
     # phase's commands stay in N·m of true torque; the position is for ``T/k``), the inertia phase
     # starts on a flare only above ``torque_phase_flare_max_rad_s`` (the engine pulled *below* the
-    # off-going shaft starts it at the usual ``locked_slip_rad_s``), and the off-going clutch is
+    # off-going shaft starts it beyond ``locked_slip_rad_s`` plus one shaft-speed increment per
+    # cycle, what a skew of a cycle reads), and the off-going clutch is
     # released from its measured position over ``torque_phase_flare_release_s`` while the engine
     # still flares above its shaft (it then still pushes the output; open at once when it does not).
     # The flare is detected on frames of one instant only and confirmed over consecutive cycles
