@@ -37,7 +37,7 @@ def _yield(s: dict, kpi: str) -> float:
     return next(lim["yield"] for lim in s["limits"] if lim["kpi"] == kpi)
 
 
-@pytest.mark.parametrize("kpi", ["shift_completed", "safe_state", "tcu_cycle_overruns"])
+@pytest.mark.parametrize("kpi", ["shift_completed", "safe_state", "tcu_cycle_overruns", "observer_bound_faults"])
 def test_every_case(summary, kpi):
     assert _yield(summary, kpi) == 1.0
 
