@@ -52,6 +52,7 @@ from typing import TextIO
 
 import can
 
+from hevcan import messages
 from hevcan.busfactory import BusOpenError, open_bus, resolve_bus_config
 from hevcan.cliutil import EXIT_BUS, EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from hevcan.supervision import FrameVerdict
@@ -61,7 +62,6 @@ from tcu_service.control.designfile import DesignFileError
 from tcu_service.node import TcuNode
 from tcu_service.ticker import LatenessStats, Tick, Ticker
 
-PERIOD_S = 0.010
 EXIT_BUS_OPEN = EXIT_BUS  # the project-wide code for "the CAN bus could not be opened"
 
 
@@ -83,7 +83,7 @@ RX_TIMESTAMP_WINDOW_S = 0.020
 
 
 #: the start-up drain stops after this long even if frames keep coming (a flooded bus)
-DRAIN_BUDGET_S = PERIOD_S
+DRAIN_BUDGET_S = 0.010
 
 
 def drain_backlog(bus: can.BusABC, budget_s: float = DRAIN_BUDGET_S) -> int:
@@ -291,6 +291,8 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
     last_send_error: list[BaseException] = []
     tlog = (TimingLog(timing_log, frozenset(node.codec.spec(n).frame_id for n in TimingLog.RX_MESSAGES))
             if timing_log else None)
+    # the TCU's cycle: the DBC's GenMsgCycleTime of the frames it sends every tick
+    period_s = node.codec.spec(messages.TCU_STATUS).cycle_time_s
 
     def fail(message: str) -> None:
         if not failure:
@@ -361,7 +363,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             fail(f"CAN bus failed: {fatal_send_errors} consecutive cycles could not send "
                  f"({last_send_error[0] if last_send_error else 'unknown error'})")
         finished_late = time.monotonic() - tick.deadline_s
-        if not late and finished_late > PERIOD_S:  # the work itself ran past the next deadline
+        if not late and finished_late > period_s:  # the work itself ran past the next deadline
             stats.overruns += 1
             node.report_overrun(t, finished_late)
         if duration_s is not None and ticker is not None and tick.deadline_s - ticker.t0 >= duration_s - 1e-9:
@@ -419,7 +421,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
             fail(f"CAN bus failed while receiving: {exc}")
         receiver = _Receiver(loop, t0, deliver, lambda exc: fail(f"CAN bus failed while receiving: {exc}"))
         notifier = can.Notifier(bus, [receiver], timeout=0.05, loop=loop)
-        ticker = Ticker(loop, PERIOD_S, on_tick, mode=ticker_mode)
+        ticker = Ticker(loop, period_s, on_tick, mode=ticker_mode)
         ticker.start()
         print(f"tcu-service: running on {where} ({node.controller.mode.kind}, "
               f"ff_error={node.controller.ff_error:g}, "
