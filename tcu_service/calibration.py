@@ -10,6 +10,7 @@ the CAN matrix carries).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 GEAR_COUNT = 6
@@ -96,8 +97,6 @@ class Calibration:
 
     def road_load_torque_nm(self, wheel_speed_rad_s: float, grade_rad: float = 0.0) -> float:
         """Road-load torque at the wheels (rolling resistance, grade, aerodynamic drag), N·m."""
-        import math
-
         v = self.wheel_radius_m * wheel_speed_rad_s
         m_g = self.vehicle_mass_kg * self.gravity_m_s2
         aero = 0.5 * self.air_density_kg_m3 * self.drag_coefficient * self.frontal_area_m2 * v * abs(v)

@@ -165,12 +165,16 @@ class ReactionLadder:
         """Wheel speed vs output-shaft speed × ratio on every shaft with a gear engaged."""
         if not (inputs.wheels_validity.valid and inputs.shafts_validity.valid):
             return True
-        r_w = self.cal.wheel_radius_m
-        for shaft in (1, 2):
-            gear = inputs.shaft_gear(shaft)
-            if 1 <= gear <= len(self.cal.gear_ratios):
-                v_shaft = r_w * inputs.shaft_speed_rad_s(shaft) / self.cal.overall_ratio(gear)
-                if abs(v_shaft - inputs.vehicle_speed_m_s) > self.config.plausibility_speed_m_s:
+        cal = self.cal
+        r_w = cal.wheel_radius_m
+        v = inputs.vehicle_speed_m_s
+        limit = self.config.plausibility_speed_m_s
+        n_gears = len(cal.gear_ratios)
+        for gear, speed in ((inputs.shaft1_gear, inputs.shaft1_speed_rad_s),
+                            (inputs.shaft2_gear, inputs.shaft2_speed_rad_s)):
+            if 1 <= gear <= n_gears:
+                v_shaft = r_w * speed / cal.overall_ratio(gear)
+                if abs(v_shaft - v) > limit:
                     return False
         return True
 
@@ -219,7 +223,7 @@ class ReactionLadder:
                              and t_s - self._last_send_error_s <= c.bus_fault_window_s)
         timing = self._last_timing_s is not None and t_s - self._last_timing_s <= c.timing_fault_window_s
         actuator = inputs.clutch_validity.valid and (inputs.clutch1_fault or inputs.clutch2_fault)
-        key = (not inputs_ok, any(v.e2e_fault for v in inputs.validities),
+        key = (not inputs_ok, inputs.any_e2e_fault,
                self._plausibility_fault or self._implausible_cycles > 0, bool(self._overrun_times),
                self._bus_fault_latched or recent_send_error or self.consecutive_send_errors > 0,
                bool(actuator) or self._monitor_actuator, timing)

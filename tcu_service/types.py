@@ -175,19 +175,32 @@ class TcuInputs:
         return (self.hcu_validity, self.engine_validity, self.motor_validity,
                 self.wheels_validity, self.clutch_validity, self.shafts_validity)
 
+    # (the six fields are written out: a generator over ``validities`` costs more than the test
+    # itself, and these are read every cycle)
     @_once
     def all_valid(self) -> bool:
-        return all(v.valid for v in self.validities)
+        return (self.hcu_validity.valid and self.engine_validity.valid and self.motor_validity.valid
+                and self.wheels_validity.valid and self.clutch_validity.valid and self.shafts_validity.valid)
+
+    @_once
+    def any_e2e_fault(self) -> bool:
+        """Some required input is invalid because its frames fail the E2E checks."""
+        return (self.hcu_validity.e2e_fault or self.engine_validity.e2e_fault or self.motor_validity.e2e_fault
+                or self.wheels_validity.e2e_fault or self.clutch_validity.e2e_fault
+                or self.shafts_validity.e2e_fault)
 
     @_once
     def max_stale_s(self) -> float:
         """Largest ``stale_s`` over all required inputs (0 if all valid)."""
-        return max(v.stale_s for v in self.validities)
+        return max(self.hcu_validity.stale_s, self.engine_validity.stale_s, self.motor_validity.stale_s,
+                   self.wheels_validity.stale_s, self.clutch_validity.stale_s, self.shafts_validity.stale_s)
 
     @_once
     def max_not_valid_s(self) -> float:
         """Largest ``not_valid_s`` over all required inputs (0 if all valid)."""
-        return max(v.not_valid_s for v in self.validities)
+        return max(self.hcu_validity.not_valid_s, self.engine_validity.not_valid_s,
+                   self.motor_validity.not_valid_s, self.wheels_validity.not_valid_s,
+                   self.clutch_validity.not_valid_s, self.shafts_validity.not_valid_s)
 
     @property
     def input_speed_rad_s(self) -> float:
