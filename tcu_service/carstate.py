@@ -32,6 +32,7 @@ KMH_TO_M_S = 1.0 / 3.6
 E2E_ERROR_WINDOW_S = 0.05
 
 _EMPTY: Mapping[str, float] = {}
+_VALID = SmState.VALID  # (read per message per cycle: a module constant, not an enum lookup)
 
 
 def validity(status: MessageStatus, t_s: float, last_error_s: float | None) -> InputValidity:
@@ -78,7 +79,7 @@ def read_inputs(
         rx = supervisor.rx_state(name)
         values = rx.values
         rx_s.append(rx.rx_time_s)  # receive time of the frame whose values these are
-        if values is not None and rx.sm.state is SmState.VALID:
+        if values is not None and rx.sm.state is _VALID:
             vals.append(values)
             v.append(VALID)
         else:

@@ -30,6 +30,9 @@ from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
 
 _CHECK_FAILURES = frozenset({FrameVerdict.CRC_ERROR, FrameVerdict.LENGTH_ERROR, FrameVerdict.RANGE_ERROR,
                              FrameVerdict.REPEATED, FrameVerdict.WRONG_SEQUENCE})
+#: the verdicts of nearly every frame, as module constants (an enum member lookup per frame costs
+#: more than the identity test)
+_OK, _UNKNOWN_ID = FrameVerdict.OK, FrameVerdict.UNKNOWN_ID
 
 
 class TcuNode:
@@ -84,7 +87,7 @@ class TcuNode:
         verdicts[verdict] = verdicts.get(verdict, 0) + 1
         if self.diag is not None:
             self.diag.on_rx(msg, verdict, t_s)
-        if verdict is FrameVerdict.OK or verdict is FrameVerdict.UNKNOWN_ID:  # the common cases
+        if verdict is _OK or verdict is _UNKNOWN_ID:  # the common cases
             frame_id = msg.arbitration_id
             if frame_id in self._rx_names:
                 # the one flood / injection detector: the inter-arrival monitor (its thresholds

@@ -17,6 +17,10 @@ from dataclasses import dataclass
 from tcu_service.calibration import GEAR_COUNT, Calibration
 from tcu_service.types import ShiftPhase
 
+#: The phases of a shift in progress (a constant: :attr:`ShiftSequencer.shifting` is read several
+#: times per cycle)
+_SHIFTING = frozenset({ShiftPhase.PRESELECT, ShiftPhase.TORQUE_PHASE, ShiftPhase.INERTIA_PHASE, ShiftPhase.LOCKUP})
+
 
 @dataclass(frozen=True)
 class ShiftPlan:
@@ -82,8 +86,7 @@ class ShiftSequencer:
     # ------------------------------------------------------------------ queries
     @property
     def shifting(self) -> bool:
-        return self.phase in (ShiftPhase.PRESELECT, ShiftPhase.TORQUE_PHASE,
-                              ShiftPhase.INERTIA_PHASE, ShiftPhase.LOCKUP)
+        return self.phase in _SHIFTING
 
     @property
     def target_gear(self) -> int:
