@@ -100,6 +100,12 @@ class CoreConfig:
     # (engine + motor torque less the slip's inertia torque), blended in as the slip deceleration
     # falls below this (InertiaPhaseControl.landing_torque_measurement); 0 = the observer only
     inertia_input_side_landing_rad_s2: float = 60.0
+    # In the landing both commands are shifted together towards Q = T_d with this time constant,
+    # weighted 1/(1 + (ω̇_s,ref/d)²) with d the rate below (InertiaPhaseControl._landing_torque_shift);
+    # 0 = off. Envelope, first 200 cases: lock-up shock yield 93.5 % (off) → 96.5 % (50 ms);
+    # 30 ms overshot (95.0 %, 1→2 85 %)
+    inertia_landing_torque_tau_s: float = 0.05
+    inertia_landing_torque_rate_rad_s2: float = 30.0
     # End of the inertia phase by measured slip and slip rate (the clutch measured stuck, ≈ 1 rpm,
     # or about to be), not at 10 rpm; None = the 10 rpm rule with the soft lock-up below. (3 rpm
     # left the soft close below to force the last slip shut, J_in·|ω̇_s| ≈ 5 N·m of step at the stick.)
@@ -640,7 +646,9 @@ class TcuController:
                                            tail_slip_rad_s=self.config.inertia_tail_slip_rad_s if landing else 0.0,
                                            inertia_estimate=self.config.inertia_estimate and landing,
                                            input_side_landing_estimated_rad_s2=self.config.inertia_input_side_landing_estimated_rad_s2,
-                                           final_offset_rad_s=self.config.inertia_final_offset_rad_s if landing else 0.0)
+                                           final_offset_rad_s=self.config.inertia_final_offset_rad_s if landing else 0.0,
+                                           landing_torque_tau_s=self.config.inertia_landing_torque_tau_s if landing else 0.0,
+                                           landing_torque_rate_rad_s2=self.config.inertia_landing_torque_rate_rad_s2)
 
         plan = seq.plan
         assert plan is not None

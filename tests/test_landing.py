@@ -138,3 +138,36 @@ def test_landing_measures_the_output_torque_from_the_input_side():
     # at the terminal rate (25 rad/s²) the input side has ≈ 85 % of the weight
     assert abs(seen[-1][2] - q_model) < 0.2 * abs(q_model - observer)
     assert ipc.landing_torque_measurement(0.2, ref.sample(0.2), slip, observer, None) == observer
+
+
+def test_landing_torque_shift_is_common_mode_and_only_in_the_landing():
+    """The landing correction moves both commands by the same Δ (the slip acceleration
+    ``T_in − T_c`` is unchanged), is zero before the landing and integrates ``T_d − Q`` there,
+    weighted by how far the reference's deceleration has fallen; off with ``τ_q = 0``."""
+    t_d, q = 100.0, 110.0
+    shifts = {}
+    for tau_q in (0.0, 0.05):
+        ipc = InertiaPhaseControl(NOMINAL, 1, 2, "hinf", ts_s=TS, duration_s=0.40, profile="smooth_landing",
+                                  input_side_landing_rad_s2=60.0, landing_torque_tau_s=tau_q,
+                                  landing_torque_rate_rad_s2=30.0)
+        ipc.start(0.0, 130.0, 1000.0, t_d, 120.0, 0.0, driver_input_torque_nm=t_d)
+        ref = ipc.reference
+        assert ref is not None and ref.landing_start_s is not None
+        ipc.input_side.value_nm = q  # the clutch carries 10 % more than the driver torque
+        seen = []
+        delta = 0.0
+        for k in range(int(0.40 / TS) + 1):
+            tau = k * TS
+            r = ref.sample(tau)
+            uff = np.array([50.0, 80.0])
+            ipc._landing_torque_shift(tau, r, TS, uff)
+            assert uff[0] - 50.0 == pytest.approx(uff[1] - 80.0)  # common mode
+            if tau_q > 0.0 and tau >= ref.landing_start_s:
+                delta += TS * (t_d - q) / tau_q / (1.0 + (r.slip_rate_rad_s2 / 30.0) ** 2)
+            assert uff[0] - 50.0 == pytest.approx(delta)
+            seen.append((tau, uff[0] - 50.0))
+        shifts[tau_q] = seen
+    assert all(d == 0.0 for _, d in shifts[0.0])
+    before = [d for tau, d in shifts[0.05] if tau < 0.15]
+    assert before and all(d == 0.0 for d in before)
+    assert shifts[0.05][-1][1] < -1.0  # Q above T_d: both commands brought down by the end

@@ -142,6 +142,10 @@ class InertiaPhaseControl:
     input_side_landing_rad_s2 : float
         ``d₀`` of the input-side torque measurement of the landing (:meth:`landing_torque_measurement`);
         0 = off (the torque channel always measures the observer's estimate).
+    landing_torque_tau_s, landing_torque_rate_rad_s2 : float
+        Time constant (s; 0 = off) and weighting rate of the common-mode landing correction that
+        brings the input-side clutch torque to the driver torque before the stick
+        (:meth:`_landing_torque_shift`).
     """
 
     def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
@@ -157,7 +161,8 @@ class InertiaPhaseControl:
                  input_side_landing_rad_s2: float = 0.0, tail_slip_rad_s: float = 0.0,
                  inertia_estimate: bool = False, input_side_landing_estimated_rad_s2: float = 0.0,
                  input_side_ramp_s: float = 0.04, final_offset_rad_s: float = 0.0,
-                 stick_inertia_torque_fraction: float = 0.06, end_slip_rate_min_rad_s2: float = 5.0) -> None:
+                 stick_inertia_torque_fraction: float = 0.06, end_slip_rate_min_rad_s2: float = 5.0,
+                 landing_torque_tau_s: float = 0.0, landing_torque_rate_rad_s2: float = 30.0) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -188,6 +193,10 @@ class InertiaPhaseControl:
         self.final_offset_rad_s = float(final_offset_rad_s)
         self.stick_inertia_torque_fraction = float(stick_inertia_torque_fraction)
         self.end_slip_rate_min_rad_s2 = float(end_slip_rate_min_rad_s2)
+        self.landing_torque_tau_s = float(landing_torque_tau_s)
+        self.landing_torque_rate_rad_s2 = float(landing_torque_rate_rad_s2)
+        self._driver_nm: float | None = None
+        self._landing_shift_nm = 0.0
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
         extra = (cal.motor_torque_tau_s, cal.clutch_actuator_tau_s) if actuator_preview else (0.0, 0.0)
         self.ff_preview_motor_s = self.ff_preview_s + extra[0]
@@ -284,7 +293,34 @@ class InertiaPhaseControl:
         self._final_checked = False
         self._torque_input_side = math.nan
         self._input_side_weight = 0.0
+        self._driver_nm = None if driver_input_torque_nm is None else float(driver_input_torque_nm)
+        self._landing_shift_nm = 0.0
         self._done = False
+
+    def _landing_torque_shift(self, tau_s: float, ref, dt_s: float, uff: np.ndarray) -> None:
+        """Common-mode correction of both commands in the landing: ``Δ̇ = w (T_d − Q)/τ_q``,
+        ``uff += (Δ, Δ)``.
+
+        Why. At the stick the output torque steps from what the clutch carried, ``Q``, to what
+        the driver torque sustains, so the lock-up shock is ``≈ |Q − T_d|/T_d``. With a true μ or
+        ``J_in`` off the calibration the torque loop had not brought ``Q`` to ``T_d`` when the clutch
+        stuck (5–10 % off on high-torque low-gear cars). Raising the input and the clutch torque
+        together by ``Δ`` changes the torque the clutch carries by ``Δ`` and the slip
+        acceleration not at all (``J_in ω̇_s = T_in − T_c``), so the slip loop and the landing time
+        are left alone. Mid-phase ``Q`` is rightly above ``T_d`` (the clutch also decelerates the
+        engine), so the weight is ``w = 1/(1 + (ω̇_s,ref/d)²)`` from the landing start on (0
+        before it), ``d = landing_torque_rate_rad_s2``: it acts where the slip deceleration has
+        fallen towards its terminal rate. ``Q`` is :class:`InputSideClutchTorque` (with ``Ĵ_in``
+        once estimated); ``τ_q`` is ``landing_torque_tau_s`` (0 = off; 30 ms overshot on the
+        envelope). ``uff`` is modified in place.
+        """
+        tau_q = self.landing_torque_tau_s
+        q = self.input_side.value_nm
+        start = self.reference.landing_start_s if self.reference is not None else None
+        w = 0.0 if start is None or tau_s < start else 1.0 / (1.0 + (ref.slip_rate_rad_s2 / self.landing_torque_rate_rad_s2) ** 2)
+        if tau_q > 0.0 and self._driver_nm is not None and q is not None and w > 0.0 and dt_s > 0.0:
+            self._landing_shift_nm += w * (self._driver_nm - q) * dt_s / tau_q
+        uff += self._landing_shift_nm
 
     def _end_slip_rate(self, driver_input_torque_nm: float | None) -> float:
         """Terminal slip rate of the landing, scheduled with the driver torque (input-side landing only).
@@ -494,6 +530,7 @@ class InertiaPhaseControl:
             self._landing_inertia_correction(t_s, tau, uff, input_speed_rad_s, input_torque_meas_nm,
                                              clutch_map_torque_nm)
         torque_meas = self.landing_torque_measurement(tau, r, slip_rad_s, output_torque_est_nm, input_torque_meas_nm)
+        self._landing_torque_shift(tau, r, dt, uff)
         e = np.array([r.slip_rad_s - slip_rad_s, r.output_torque_nm - torque_meas])
         self._lower[0] = input_torque_min_nm
         self._lower[1] = 0.0
