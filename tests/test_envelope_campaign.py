@@ -1,10 +1,9 @@
 """100 cases of the operating-envelope campaign (campaigns/envelope.toml), H∞, FF error 0.
 
 Slow tier (``-m slow``): ≈ 4 min on 2 loaded cores. Every case must complete without SAFE_STATE
-or overrun; the ≥ 95 % limits that the controller does not meet yet are strict xfails with the
-yield measured on these 100 cases (the campaign's case i is the same whatever the case count).
-Measured: inertia phase 95 / 100 inside 0.32–0.48 s, peak jerk 96 / 100 ≤ 10 m/s³, lock-up slip
-acceleration 99 / 100 ≤ 100 rad/s², post-lock oscillation 100 / 100; lock-up shock 94 / 100 (strict xfail).
+or overrun, and every ≥ 95 % limit must be met on these 100 cases (the campaign's case i is the
+same whatever the case count). Measured: inertia phase 95 / 100 inside 0.32–0.48 s, peak jerk 96 / 100 ≤ 10 m/s³, lock-up slip
+acceleration 99 / 100 ≤ 100 rad/s², post-lock oscillation 100 / 100, lock-up shock 96 / 100 ≤ 5 %.
 """
 
 from __future__ import annotations
@@ -47,11 +46,7 @@ def test_every_case(summary, kpi):
     "peak_jerk_m_s3",
     "lockup_slip_accel_rad_s2",
     "post_lock_oscillation_pct",
-    pytest.param("lockup_shock_pct", marks=pytest.mark.xfail(strict=True, reason=(
-        "94 % of these 100 cases ≤ 5 % (93.8 % of the 1000-case run, worst 23.9 %): mostly 5–8 %, "
-        "high-torque 1→2 and 2→3 cars whose slip leads or lags its reference far (true μ and J_in "
-        "off the calibration) and stick before the torque loop has brought the clutch to the "
-        "driver torque"))),
+    "lockup_shock_pct",
 ])
 def test_95_percent(summary, kpi):
     assert _yield(summary, kpi) >= 0.95
