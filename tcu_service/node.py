@@ -23,7 +23,7 @@ from hevcan.codec import CanCodec, E2ETransmitter
 from hevcan.supervision import FrameVerdict, RxSupervisor
 from tcu_service import carstate, tcucan
 from tcu_service.calibration import NOMINAL, Calibration
-from tcu_service.core import TcuController
+from tcu_service.core import CoreConfig, TcuController
 from tcu_service.guard import OutputGuard
 from tcu_service.monitors import TcuMonitors
 from tcu_service.types import ShiftPhase, TcuInputs, TcuOutputs
@@ -61,7 +61,10 @@ class TcuNode:
         self.supervisor = RxSupervisor(self.codec, carstate.RX_MESSAGES,
                                        own_tx_ids=[self.codec.spec(n).frame_id for n in tcucan.TX_MESSAGES] + [diag_tx],
                                        diagnostic_ids=diag_rx, echo_memory_by_id={diag_tx: 64})
-        self.controller = TcuController(cal, controller, ff_error)
+        # the flare fit takes the engine acceleration over the engine frame's cycle (from the DBC)
+        config = CoreConfig()
+        flare = replace(config.torque_phase_flare, sender_period_s=self.codec.spec(messages.EMS_ENGINE).cycle_time_s)
+        self.controller = TcuController(cal, controller, ff_error, config=replace(config, torque_phase_flare=flare))
         self.guard = OutputGuard(cal)
         self.tx = E2ETransmitter(self.codec)
         self._rx_names = {self.codec.spec(n).frame_id: n for n in carstate.RX_MESSAGES}

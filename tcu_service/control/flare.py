@@ -51,8 +51,9 @@ class FlareConfig:
         An engine and a shaft frame whose receive times are this close are of the same instant
         (the frames of one sender cycle arrive back to back; the next cycle's are 10 ms later).
     sender_period_s : float
-        Cycle time of ``EMS_Engine`` (DBC ``GenMsgCycleTime``): the unit the engine-speed
-        difference is taken over.
+        Cycle time of ``EMS_Engine``: the unit the engine-speed difference is taken over. The
+        TCU node sets it from the DBC's ``GenMsgCycleTime``; the default is that value for pure
+        use of the controller without a codec.
     max_slip_accel_rad_s2 : float
         Largest plausible rate of change of the flare slip: ``(T_in,max + T_clutch,max) / J_in``
         with a margin (≈ 2500 rad/s² for 450 N·m on 0.18 kg·m²). A faster change is a measurement
