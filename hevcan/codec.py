@@ -22,6 +22,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
@@ -93,6 +94,43 @@ class FrameData(bytearray):
 
     def __deepcopy__(self, memo: dict[int, object] | None) -> bytearray:
         return bytearray(self)
+
+
+class FrameMessage(can.Message):
+    """A frame as the transmitter builds it: a :class:`can.Message` whose deep copy is made
+    slot by slot.
+
+    python-can's ``virtual`` bus deep-copies every sent frame once per receiver, and
+    ``Message.__deepcopy__`` rebuilds it through the keyword constructor: about 4 of the 6.6 µs a
+    send costs. The copy made here is what python-can's gives — a plain :class:`can.Message` with
+    every attribute equal, its own payload (a plain ``bytearray``, see :class:`FrameData`) and the
+    same channel object (a ``str``, an ``int`` or ``None``, which deep copy returns as they are) —
+    made without the constructor. Anything else (a remote frame, a payload or channel of another
+    type) is copied by python-can's own ``__deepcopy__``.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict[int, Any] | None) -> can.Message:
+        data = self.data
+        channel = self.channel
+        if type(data) is not FrameData or self.is_remote_frame or not (
+                channel is None or type(channel) is str or type(channel) is int):
+            return can.Message.__deepcopy__(self, memo)
+        msg = _new_message(can.Message)
+        msg.timestamp = self.timestamp
+        msg.arbitration_id = self.arbitration_id
+        msg.is_extended_id = self.is_extended_id
+        msg.is_remote_frame = False
+        msg.is_error_frame = self.is_error_frame
+        msg.channel = channel
+        msg.is_fd = self.is_fd
+        msg.is_rx = self.is_rx
+        msg.bitrate_switch = self.bitrate_switch
+        msg.error_state_indicator = self.error_state_indicator
+        msg.data = bytearray(data)
+        msg.dlc = self.dlc
+        return msg
 
 
 class _IntelLayout:
@@ -483,8 +521,8 @@ class E2ETransmitter:
     (:meth:`CanCodec.fast_encoder`); a frame whose values are complete and in range is packed and
     protected here, anything else goes through :meth:`CanCodec.encode` (which raises the
     :class:`EncodeRangeError` or encodes without a generated layout). The bytes are the same.
-    Each frame's ``data`` is a :class:`FrameData` (a ``bytearray``, cheap for python-can's
-    ``virtual`` bus to copy for its receivers).
+    Each frame is a :class:`FrameMessage` and its ``data`` a :class:`FrameData` (a ``bytearray``):
+    both cheap for python-can's ``virtual`` bus to copy for its receivers.
     """
 
     def __init__(self, codec: CanCodec) -> None:
@@ -524,11 +562,11 @@ class E2ETransmitter:
             e2e_p02_protect(data, st[2], increment_counter=False)
         counters[name] = (counter + 1) % COUNTER_MODULO
         if not _PLAIN_MESSAGE_SLOTS:
-            return can.Message(arbitration_id=st[4], data=data, is_extended_id=False, dlc=st[3],
-                               timestamp=timestamp_s)
+            return FrameMessage(arbitration_id=st[4], data=data, is_extended_id=False, dlc=st[3],
+                                timestamp=timestamp_s)
         # what can.Message(arbitration_id=…, data=bytearray, is_extended_id=False, dlc=…,
         # timestamp=…) sets, slot by slot (its __init__ is a third of the frame's cost)
-        msg = _new_message(can.Message)
+        msg = _new_message(FrameMessage)
         msg.timestamp = timestamp_s
         msg.arbitration_id = st[4]
         msg.is_extended_id = False

@@ -153,3 +153,42 @@ def test_frames_deep_copy_to_plain_equal_payloads_on_a_virtual_bus(codec: CanCod
     assert bytes(got.data) == bytes(msg.data) == codec.encode(name, nominal_values[name], 0)
     got.data[2] ^= 0xFF  # the receiver's copy is its own
     assert bytes(msg.data) == codec.encode(name, nominal_values[name], 0)
+
+
+def test_frames_deep_copy_like_python_can(codec: CanCodec, nominal_values) -> None:
+    """A transmitted frame's deep copy (made slot by slot) equals what python-can's own
+    ``Message.__deepcopy__`` makes, attribute for attribute: a plain ``can.Message`` with its own
+    payload; frames it does not cover (another channel type, a remote frame) take python-can's."""
+    import copy
+    import uuid
+
+    import can
+
+    from hevcan.codec import FrameMessage
+
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    tx = E2ETransmitter(codec)
+    for name in ("TCU_ClutchCmd", "TCU_Status", "EMS_Engine"):
+        msg = tx.frame(name, nominal_values[name], 0.25)
+        assert isinstance(msg, FrameMessage) and isinstance(msg, can.Message)
+        for channel in (None, "vcan0", 3, ("a", 1)):
+            msg.channel = channel
+            mine = copy.deepcopy(msg)
+            ref = can.Message.__deepcopy__(msg, {})
+            assert type(mine) is can.Message and type(ref) is can.Message
+            assert {s: getattr(mine, s) for s in slots} == {s: getattr(ref, s) for s in slots}
+            assert type(mine.data) is bytearray and mine.data is not msg.data
+            assert mine.equals(msg, timestamp_delta=0.0)
+        msg.channel = None
+    remote = tx.frame("TCU_ClutchCmd", nominal_values["TCU_ClutchCmd"], 0.5)
+    remote.is_remote_frame = True
+    dup = copy.deepcopy(remote)
+    assert dup.is_remote_frame and len(dup.data) == 0  # python-can's constructor empties it
+    channel = f"test_{uuid.uuid4().hex}"
+    msg = tx.frame("TCU_ClutchCmd", nominal_values["TCU_ClutchCmd"], 0.75)
+    with can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as sender, \
+            can.Bus(interface="virtual", channel=channel) as receiver:
+        sender.send(msg)
+        got = receiver.recv(timeout=1.0)
+    assert got is not None and type(got) is can.Message
+    assert got.equals(msg, timestamp_delta=0.0, check_channel=False) and got.channel == channel
