@@ -173,3 +173,53 @@ def test_fast_init_keeps_the_dataclass_contract() -> None:
 
     with pytest.raises(TypeError, match="__post_init__"):
         fast_init(WithPost)
+
+
+def test_the_loop_relaxes_the_young_gc_threshold_and_restores_it() -> None:
+    """While a lockstep loop runs the collector's young threshold is raised; it is restored when
+    the last of several overlapping loops ends, also after an error; a higher one is kept."""
+    import gc
+    import threading
+
+    from plant_emulator.emulator import Emulator
+
+    saved = gc.get_threshold()
+    seen: list[int] = []
+
+    class Probe(L.Observer):
+        def on_step(self, engine, k, t_s):
+            seen.append(gc.get_threshold()[0])
+
+    try:
+        gc.set_threshold(700, 10, 10)
+        engine = L.Lockstep(Emulator(L.load_scenario("upshift_1_2")), L.make_tcu_node("hinf", 0.0),
+                            observers=[Probe()])
+        engine.run(20)
+        assert seen and set(seen) == {L.GC_YOUNG_THRESHOLD}
+        assert gc.get_threshold() == (700, 10, 10)
+        # overlapping users (a campaign's worker threads): restored only when the last one leaves
+        inside, release = threading.Event(), threading.Event()
+
+        def other() -> None:
+            with L.relaxed_young_gc():
+                inside.set()
+                release.wait(10.0)
+
+        th = threading.Thread(target=other)
+        th.start()
+        assert inside.wait(10.0)
+        with L.relaxed_young_gc():
+            assert gc.get_threshold()[0] == L.GC_YOUNG_THRESHOLD
+        assert gc.get_threshold()[0] == L.GC_YOUNG_THRESHOLD  # the thread is still inside
+        release.set()
+        th.join(10.0)
+        assert gc.get_threshold() == (700, 10, 10)
+        with pytest.raises(RuntimeError), L.relaxed_young_gc():
+            raise RuntimeError("boom")
+        assert gc.get_threshold() == (700, 10, 10)
+        gc.set_threshold(50000, 10, 10)  # the program's own, higher setting is kept
+        with L.relaxed_young_gc():
+            assert gc.get_threshold()[0] == 50000
+        assert gc.get_threshold() == (50000, 10, 10)
+    finally:
+        gc.set_threshold(*saved)
