@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from hevcan.fastinit import fast_init
@@ -39,7 +39,8 @@ from hevcan.fastinit import fast_init
 # ----------------------------------------------------------------------------------------------
 # thresholds (physical justification in the comments)
 # ----------------------------------------------------------------------------------------------
-#: Nominal cycle of every RX message (docs/DESIGN.md §4: all 10 ms, GenMsgCycleTime).
+#: Nominal cycle of an RX message when no per-message cycle is given (the TCU node passes each
+#: message's ``GenMsgCycleTime`` from the DBC; docs/DESIGN.md §4: all 10 ms today).
 CYCLE_S = 0.010
 #: An interval shorter than this fraction of the cycle is "short". A copy injected between two
 #: genuine frames halves the interval (≤ 0.5 T on one side); a replayed or flooded stream gives
@@ -169,6 +170,7 @@ class _Arrivals:
     last_s: float | None = None
     this_cycle: int = 0
     short: deque = None  # type: ignore[assignment]  # 1 = short interval, per frame
+    min_interval_s: float = 0.0  # an interval shorter than this is short (fraction × its cycle)
     last_fault_s: float | None = None
     floods: int = 0
     injections: int = 0
@@ -180,13 +182,14 @@ class InterArrivalMonitor:
     ``on_frame(frame_id, t_s)`` for every received frame of a monitored ID (before or regardless
     of its E2E verdict: a spoofed copy with a valid CRC is exactly what it must see);
     ``tick(t_s)`` once per TCU cycle. ``fault(t_s)`` is true while any ID had a short-interval or
-    flood detection within ``hold_s``.
+    flood detection within ``hold_s``. ``cycle_s`` is the nominal cycle of every ID, or a mapping
+    ID → cycle (the DBC's ``GenMsgCycleTime`` of each message).
     """
 
     def __init__(
         self,
         frame_ids: Iterable[int],
-        cycle_s: float = CYCLE_S,
+        cycle_s: float | Mapping[int, float] = CYCLE_S,
         *,
         short_fraction: float = SHORT_INTERVAL_FRACTION,
         short_to_flag: int = SHORT_INTERVALS_TO_FLAG,
@@ -196,11 +199,17 @@ class InterArrivalMonitor:
     ) -> None:
         if not (0.0 < short_fraction < 1.0) or short_to_flag < 1 or window < short_to_flag:
             raise ValueError("bad inter-arrival monitor configuration")
-        self.min_interval_s = short_fraction * cycle_s
+        ids = list(frame_ids)
+        cycles = dict(cycle_s) if isinstance(cycle_s, Mapping) else dict.fromkeys(ids, cycle_s)
+        missing = [f"0x{i:03X}" for i in ids if i not in cycles]
+        if missing or not all(c > 0.0 for c in cycles.values()):
+            raise ValueError(f"inter-arrival monitor: a positive cycle time is needed for every ID "
+                             f"(missing: {', '.join(missing) or 'none'})")
         self.short_to_flag = short_to_flag
         self.flood_per_cycle = flood_per_cycle
         self.hold_s = hold_s
-        self._ids = {i: _Arrivals(short=deque(maxlen=window)) for i in frame_ids}
+        self._ids = {i: _Arrivals(short=deque(maxlen=window), min_interval_s=short_fraction * cycles[i])
+                     for i in ids}
         self.last_detection: tuple[int, str, float] | None = None  # (id, "flood"/"injection", t)
         #: where a detection's reason is noted under "timing" (first one kept), if anywhere
         self.reasons: dict[str, str] | None = None
@@ -211,7 +220,7 @@ class InterArrivalMonitor:
             return OK_RESULT
         n = a.this_cycle = a.this_cycle + 1
         last = a.last_s
-        short = last is not None and (t_s - last) < self.min_interval_s
+        short = last is not None and (t_s - last) < a.min_interval_s
         a.last_s = t_s
         a.short.append(1 if short else 0)
         if n > self.flood_per_cycle:
@@ -464,7 +473,8 @@ class TcuMonitors:
     """
 
     def __init__(self, rx_frame_ids: Iterable[int], wheel_radius_m: float, overall_ratios: Sequence[float],
-                 *, kiss_mm: float = KISS_POINT_MM, cycle_s: float = CYCLE_S, stuck_open_check: bool = False) -> None:
+                 *, kiss_mm: float = KISS_POINT_MM, cycle_s: float | Mapping[int, float] = CYCLE_S,
+                 stuck_open_check: bool = False) -> None:
         self.interarrival = InterArrivalMonitor(rx_frame_ids, cycle_s)
         self.wheel_shaft = WheelShaftPlausibility(wheel_radius_m, overall_ratios)
         self.motor_engine = MotorEnginePlausibility()

@@ -74,9 +74,11 @@ class TcuNode:
         self.last_raw_outputs: TcuOutputs | None = None  # controller, before the guard
         self.last_t_s: float | None = None
         self.verdicts: dict[FrameVerdict, int] = {}
+        # the inter-arrival monitor judges each message's intervals against its DBC cycle time
         self.monitors = TcuMonitors(self._rx_names, cal.wheel_radius_m,
                                     [cal.overall_ratio(g) for g in range(1, len(cal.gear_ratios) + 1)],
-                                    kiss_mm=cal.clutch.kiss_point_mm)
+                                    kiss_mm=cal.clutch.kiss_point_mm,
+                                    cycle_s={i: self.codec.spec(n).cycle_time_s for i, n in self._rx_names.items()})
 
     @property
     def ladder(self):

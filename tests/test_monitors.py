@@ -90,6 +90,31 @@ def test_interarrival_rejects_bad_configuration() -> None:
         M.InterArrivalMonitor([1], short_fraction=1.5)
     with pytest.raises(ValueError):
         M.InterArrivalMonitor([1], short_to_flag=5, window=3)
+    with pytest.raises(ValueError, match="0x002"):
+        M.InterArrivalMonitor([1, 2], {1: 0.01})  # no cycle for ID 2
+    with pytest.raises(ValueError):
+        M.InterArrivalMonitor([1], {1: 0.0})
+
+
+def test_interarrival_judges_each_id_against_its_own_cycle() -> None:
+    """With per-ID cycles, a 10 ms stream is genuine for a 10 ms message and a 2x-rate injection
+    for a 20 ms one (0.6 x 20 ms = 12 ms > 10 ms)."""
+    mon = M.InterArrivalMonitor([0xD0, 0xB0], {0xD0: 0.010, 0xB0: 0.020})
+    times = [k * CYCLE for k in range(12)]
+    assert not any(r.fault for r in _stream(mon, 0xD0, times))
+    assert any(r.fault for r in _stream(mon, 0xB0, times))
+    assert mon.counts(0xD0) == (0, 0) and mon.counts(0xB0)[1] >= 1
+
+
+def test_tcu_node_monitors_rx_intervals_against_the_dbc_cycle_times() -> None:
+    from tcu_service.node import TcuNode
+
+    node = TcuNode()
+    arrivals = node.monitors.interarrival._ids
+    assert set(arrivals) == set(node._rx_names)
+    for frame_id, name in node._rx_names.items():
+        expected = M.SHORT_INTERVAL_FRACTION * node.codec.spec(name).cycle_time_s
+        assert arrivals[frame_id].min_interval_s == pytest.approx(expected)
 
 
 # ----------------------------------------------------------------------------------- wheel / shaft
