@@ -169,8 +169,11 @@ class TraceRecorder(Observer):
     """The docs/DESIGN.md §6.3 trace, one row per millisecond: plant truth after the step, the commands
     the plant received, and the TCU's values held between its cycles.
 
-    Per step it keeps references to plain values (the plant's truth tuple, the cached received
-    commands, the HCU output, the fallback flags, the TCU's value tuple); the columns are built
+    Per step it keeps references to plain values (the plant's truth values, the cached received
+    commands, the HCU output, the fallback flags, the TCU's value tuple), laid end to end in flat
+    lists: no container object survives a step, so the run leaves the garbage collector's young
+    generation as empty as it found it (a tuple per row kept would trigger a collection every
+    few hundred milliseconds, each traversing the rows not yet promoted). The columns are built
     once at the end (:meth:`trace`). The values equal ``plant_emulator.service.trace_row`` merged
     with :func:`tcu_values`, cell for cell (a test checks it).
     """
@@ -182,7 +185,11 @@ class TraceRecorder(Observer):
         self.plant_columns = tuple(TRACE_COLUMNS)
         self.columns = trace_columns(self.plant_columns)
         self._fields = {f: i for i, f in enumerate(TRACE_TRUTH_FIELDS)}
-        self._steps: list[tuple] = []
+        #: per step, the plant's truth values (len(_fields) of them) ...
+        self._truth: list[Any] = []
+        #: ... and six read of the emulator and the TCU: received commands, HCU output, the MCU /
+        #: CAS / TSS fallback flags, the TCU's values
+        self._rest: list[Any] = []
         self._tcu: tuple | None = None
         self._bound: tuple | None = None
 
@@ -195,48 +202,59 @@ class TraceRecorder(Observer):
         bound = self._bound
         if bound is None or bound[0] is not engine.emulator:
             bound = self._bind(engine.emulator)
-        emu, values, hcu, mcu, cas, tss, append = bound
-        append((values(), emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback, self._tcu))
+        emu, values, hcu, mcu, cas, tss, truth_extend, rest_extend = bound
+        truth_extend(values())
+        rest_extend((emu.last_commands, hcu.output, mcu.fallback, cas.fallback, tss.fallback, self._tcu))
 
     def _bind(self, emu) -> tuple:
         """The emulator's parts read every millisecond (looked up once per run)."""
         plant = emu.plant
         values = plant.trace_values if hasattr(plant, "trace_values") else (
             lambda: _truth_tuple(plant.truth(), self._fields))
-        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard, self._steps.append)
+        self._bound = (emu, values, emu.hcu, emu.mcu.guard, emu.cas.guard, emu.tss.guard, self._truth.extend,
+                       self._rest.extend)
         return self._bound
 
     def trace(self) -> Trace:
         from plant_emulator.emulator import transmitting_gear_of
 
-        steps = self._steps
         f = self._fields
-        truth_cols = {name: [s[0][f[name]] for s in steps] for name in _TRUTH_TRACE_COLUMNS}
-        tv_l1, tv_g1, tv_t1 = f["clutch1_locked"], f["shaft1_gear"], f["clutch1_torque_nm"]
-        tv_l2, tv_g2, tv_t2 = f["clutch2_locked"], f["shaft2_gear"], f["clutch2_torque_nm"]
+        width = len(f)
+        flat = self._truth
+        n = len(flat) // width
+        if len(flat) != n * width:
+            raise RuntimeError(f"the plant's truth values are not {width} per step")
+
+        def truth(name: str) -> list[Any]:
+            return flat[f[name]::width]
+
+        rest = self._rest
+        cmds, hcu, tcu = rest[0::6], rest[1::6], rest[5::6]
+        truth_cols = {name: truth(name) for name in _TRUTH_TRACE_COLUMNS}
+        locked1, locked2 = truth("clutch1_locked"), truth("clutch2_locked")
         plant: dict[str, list[Any]] = {
-            "time_s": [round(s[0][f["time_s"]], 6) for s in steps],
-            "shift_phase": [s[1].shift_phase for s in steps],
-            "gear": [transmitting_gear_of(tv[tv_l1], tv[tv_g1], tv[tv_t1], tv[tv_l2], tv[tv_g2], tv[tv_t2])
-                     for tv in (s[0] for s in steps)],
+            "time_s": [round(t, 6) for t in truth("time_s")],
+            "shift_phase": [c.shift_phase for c in cmds],
+            "gear": list(map(transmitting_gear_of, locked1, truth("shaft1_gear"), truth("clutch1_torque_nm"),
+                             locked2, truth("shaft2_gear"), truth("clutch2_torque_nm"))),
             **truth_cols,
-            "slip_ref_rad_s": [s[1].slip_ref_rad_s for s in steps],
-            "output_torque_ref_nm": [s[1].output_torque_ref_nm for s in steps],
-            "output_torque_est_nm": [s[1].output_torque_est_nm for s in steps],
-            "motor_torque_cmd_nm": [s[1].motor_torque_cmd_nm for s in steps],
-            "clutch1_position_cmd_mm": [s[1].clutch1_position_cmd_mm for s in steps],
-            "clutch2_position_cmd_mm": [s[1].clutch2_position_cmd_mm for s in steps],
-            "clutch1_locked": [int(s[0][tv_l1]) for s in steps],
-            "clutch2_locked": [int(s[0][tv_l2]) for s in steps],
-            "torque_intervention_active": [int(s[1].torque_intervention_active) for s in steps],
-            "shaft1_gear_target": [_or_blank(s[1].shaft1_gear_target) for s in steps],
-            "shaft2_gear_target": [_or_blank(s[1].shaft2_gear_target) for s in steps],
-            "tcu_current_gear": [_or_blank(s[1].current_gear) for s in steps],
-            "hcu_target_gear": [s[2].target_gear for s in steps],
-            "driver_torque_demand_nm": [s[2].driver_demand_nm for s in steps],
-            "mcu_fallback": [int(s[3]) for s in steps],
-            "cas_fallback": [int(s[4]) for s in steps],
-            "tss_fallback": [int(s[5]) for s in steps],
+            "slip_ref_rad_s": [c.slip_ref_rad_s for c in cmds],
+            "output_torque_ref_nm": [c.output_torque_ref_nm for c in cmds],
+            "output_torque_est_nm": [c.output_torque_est_nm for c in cmds],
+            "motor_torque_cmd_nm": [c.motor_torque_cmd_nm for c in cmds],
+            "clutch1_position_cmd_mm": [c.clutch1_position_cmd_mm for c in cmds],
+            "clutch2_position_cmd_mm": [c.clutch2_position_cmd_mm for c in cmds],
+            "clutch1_locked": [int(v) for v in locked1],
+            "clutch2_locked": [int(v) for v in locked2],
+            "torque_intervention_active": [int(c.torque_intervention_active) for c in cmds],
+            "shaft1_gear_target": [_or_blank(c.shaft1_gear_target) for c in cmds],
+            "shaft2_gear_target": [_or_blank(c.shaft2_gear_target) for c in cmds],
+            "tcu_current_gear": [_or_blank(c.current_gear) for c in cmds],
+            "hcu_target_gear": [h.target_gear for h in hcu],
+            "driver_torque_demand_nm": [h.driver_demand_nm for h in hcu],
+            "mcu_fallback": [int(v) for v in rest[2::6]],
+            "cas_fallback": [int(v) for v in rest[3::6]],
+            "tss_fallback": [int(v) for v in rest[4::6]],
         }
         missing = [c for c in self.plant_columns if c not in plant]
         if missing:  # the plant's trace contract grew: this recorder must learn the new columns
@@ -249,9 +267,9 @@ class TraceRecorder(Observer):
             if i is None:
                 cols[c] = base  # type: ignore[assignment]
             elif base is None:
-                cols[c] = [None if s[6] is None else s[6][i] for s in steps]
+                cols[c] = [None if v is None else v[i] for v in tcu]
             else:
-                cols[c] = [b if s[6] is None else s[6][i] for b, s in zip(base, steps)]
+                cols[c] = [b if v is None else v[i] for b, v in zip(base, tcu)]
         return Trace.from_lists(cols)
 
 

@@ -55,22 +55,27 @@ class LoggedFrame:
 
 
 class FrameRecorder(can.Listener):
-    """Listener keeping ``(timestamp, id, bytes)`` of every frame; ``sender_of(id)`` names the node."""
+    """Listener keeping ``(timestamp, id, bytes)`` of every frame; ``sender_of(id)`` names the node.
+
+    The three values of each frame are laid end to end in one flat list: no container object is
+    kept per frame, so recording leaves the garbage collector's young generation alone."""
 
     def __init__(self, tcu_ids: Iterable[int] = ()) -> None:
         self._tcu_ids = frozenset(tcu_ids)
-        self._raw: list[tuple[float, int, bytes]] = []
+        self._raw: list[float | int | bytes] = []  # timestamp, id, bytes of each frame in turn
 
     def on_message_received(self, msg: can.Message) -> None:
         if not msg.is_error_frame:
-            self._raw.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
+            self._raw.extend((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
 
     def frames(self) -> list[LoggedFrame]:
         tcu = self._tcu_ids
-        return [LoggedFrame(t, i, d, "tcu" if i in tcu else "plant") for t, i, d in self._raw]
+        raw = self._raw
+        return [LoggedFrame(t, i, d, "tcu" if i in tcu else "plant")  # type: ignore[arg-type]
+                for t, i, d in zip(raw[0::3], raw[1::3], raw[2::3])]
 
     def __len__(self) -> int:
-        return len(self._raw)
+        return len(self._raw) // 3
 
 
 def check_log_format(fmt: str) -> None:
