@@ -45,7 +45,7 @@ blocking under load (a gear disengages whatever the torque), clutch drag when op
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 
 from hevcan.fastinit import fast_init
@@ -964,11 +964,15 @@ class Plant:
 
     def sensors(self) -> SensorReadings:
         """Sensor readings now (CAN units, DBC-quantised, with noise and sensor faults)."""
+        return self._sensors.measure_values(self.sensor_values())
+
+    def sensor_values(self) -> tuple:
+        """The true values the sensors measure now, in CAN units, in ``SENSOR_NAMES`` order."""
         w = self._w
         s1, s2 = self._syn
         w_in_rpm = w[0] * RAD_S_TO_RPM
         v_kmh = self._ww * self._rw_kmh
-        return self._sensors.measure_values((
+        return (
             w_in_rpm, self._engine.torque_nm, w_in_rpm, self._motor.torque_nm, self._tm_limit,
             v_kmh, v_kmh, v_kmh, v_kmh,
             self._clutch[0].position_mm, self._clutch[1].position_mm,
@@ -976,7 +980,13 @@ class Plant:
             w[1] * RAD_S_TO_RPM, w[2] * RAD_S_TO_RPM,
             s1.gear if s1.state in _REPORTED else 0,
             s2.gear if s2.state in _REPORTED else 0,
-        ))
+        )
+
+    def sensor_reader(self, fields: Sequence[str]) -> Callable[[], tuple] | None:
+        """``read()`` → the readings of ``fields`` (``SensorReadings`` names) that :meth:`sensors`
+        would give now, computing only those; ``None`` if the sensors draw noise (see
+        :meth:`SensorModel.field_reader <plant_emulator.sensors.SensorModel.field_reader>`)."""
+        return self._sensors.field_reader(fields, self.sensor_values)
 
     def truth_values(self) -> tuple:
         """The :class:`PlantTruth` values as a plain tuple in :data:`TRUTH_FIELDS` order (cheap:

@@ -133,14 +133,27 @@ class Emulator:
         }
         if hasattr(self.plant, "truth_frame_values"):  # the four values without the whole snapshot
             builders[plantcan.PLANT_TRUTH] = lambda: plantcan.create_plant_truth_values(*self.plant.truth_frame_values())
+        # sensor frames from the few readings they carry, saturated as they are built (a frame
+        # takes 2-4 of the 17 readings of a measurement; without sensor noise a reading is a
+        # function of the plant state alone, so each frame reads its own)
+        saturated: set[str] = set()
+        reader = getattr(self.plant, "sensor_reader", None)
+        if reader is not None:
+            for name, items in plantcan.SENSOR_FRAMES.items():
+                read = reader(tuple(field for _signal, field, _as_int in items))
+                if read is None:  # noisy sensors: one measurement per millisecond, as above
+                    break
+                tap = self.ems.measure if name == plantcan.EMS_ENGINE else None
+                builders[name] = self._saturate.sensor_builder(name, read, tap)
+                saturated.add(name)
         self._schedule = []
         for name in plantcan.TX_MESSAGES:
             spec = self.codec.spec(name)
             cycle_ms = max(1, round(spec.cycle_time_s * 1000))
             delay_ms = round(spec.start_delay_s * 1000)
-            self._schedule.append((name, spec, cycle_ms, delay_ms, builders[name]))
+            self._schedule.append((name, spec, cycle_ms, delay_ms, builders[name], name in saturated))
         # due table over the common period of all cycles: only candidates are checked per ms
-        self._period = math.lcm(*(c for _, _, c, _, _ in self._schedule))
+        self._period = math.lcm(*(e[2] for e in self._schedule))
         self._due = [
             [e for e in self._schedule if (k - e[3]) % e[2] == 0] for k in range(self._period)
         ]
@@ -246,19 +259,19 @@ class Emulator:
         sent = self._counters.frames_sent
         if not has_faults:
             note_sent = rx.note_sent
-            for name, _spec, cycle_ms, delay_ms, build in due:
+            for name, _spec, cycle_ms, delay_ms, build, clipped in due:
                 if k < delay_ms or (k - delay_ms) % cycle_ms:
                     continue
-                msg = tx.frame(name, saturate(name, build()), t_s)
+                msg = tx.frame(name, build() if clipped else saturate(name, build()), t_s)
                 note_sent(msg.arbitration_id, msg.data, t_s)
                 sent[name] = sent.get(name, 0) + 1
                 out.append(msg)
             return out
         pending: list[TxFrame] = []
-        for name, spec, cycle_ms, delay_ms, build in due:
+        for name, spec, cycle_ms, delay_ms, build, clipped in due:
             if k < delay_ms or (k - delay_ms) % cycle_ms:
                 continue
-            values = saturate(name, build())
+            values = build() if clipped else saturate(name, build())
             counter = tx.next_counter(name)
             pending.append(TxFrame(name, spec, values, counter, tx.frame(name, values, t_s)))
         for fr in faults.process(pending, ts):
@@ -295,10 +308,10 @@ class Emulator:
         actuators where they are, no faults."""
         out: list[can.Message] = []
         sent = self._counters.frames_sent
-        for name, _spec, cycle_ms, delay_ms, build in self._due[k % self._period]:
+        for name, _spec, cycle_ms, delay_ms, build, clipped in self._due[k % self._period]:
             if k < delay_ms or (k - delay_ms) % cycle_ms:
                 continue
-            msg = self.tx.frame(name, self._saturate(name, build()), t_s)
+            msg = self.tx.frame(name, build() if clipped else self._saturate(name, build()), t_s)
             self.rx.note_sent(msg.arbitration_id, msg.data, t_s)
             sent[name] = sent.get(name, 0) + 1
             out.append(msg)

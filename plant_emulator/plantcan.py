@@ -11,7 +11,7 @@ RX: ``parse_<message>()`` turns the decoded values of a TCU frame (as published 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from hevcan.codec import CanCodec
@@ -82,6 +82,32 @@ class Saturator:
         return values
 
 
+    def sensor_builder(self, name: str, read: Callable[[], tuple],
+                       tap: Callable[[float], object] | None = None) -> Callable[[], dict[str, float]]:
+        """``build()`` → the saturated values of sensor message ``name`` (:data:`SENSOR_FRAMES`):
+        what ``self(name, create_<message>(readings))`` gives, from ``read()``'s readings of the
+        message's fields in :data:`SENSOR_FRAMES` order, written out once. ``tap`` (optional) is
+        called with the first reading before it is saturated (the EMS's own engine-speed
+        measurement)."""
+        ranges = self._ranges[name]
+        items = SENSOR_FRAMES[name]
+        ns: dict[str, object] = {"read": read, "tap": tap, "int": int}
+        names = [f"a{k}" for k in range(len(items))]
+        lines = ["def build():", f"    {', '.join(names)}, = read()"]
+        if tap is not None:
+            lines.append("    tap(a0)")
+        for k, (signal, _field, as_int) in enumerate(items):
+            lo, hi = ranges[signal]
+            ns[f"lo{k}"], ns[f"hi{k}"] = lo, hi
+            if as_int:
+                lines.append(f"    a{k} = int(a{k})")
+            lines += [f"    if a{k} < lo{k} or a{k} != a{k}:", f"        a{k} = lo{k}",
+                      f"    elif a{k} > hi{k}:", f"        a{k} = hi{k}"]
+        lines.append("    return {" + ", ".join(f"{sig!r}: a{k}" for k, (sig, _f, _i) in enumerate(items)) + "}")
+        exec(compile("\n".join(lines), f"<sensor frame {name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
+        return ns["build"]  # type: ignore[return-value]
+
+
 def _clipper(name: str, ranges: Mapping[str, tuple[float, float]]):
     """``(number of signals, clip(values))`` of one message: :class:`Saturator`'s loop written out
     in signal order (a missing key raises ``KeyError`` as the loop does for an unknown one)."""
@@ -98,6 +124,22 @@ def _clipper(name: str, ranges: Mapping[str, tuple[float, float]]):
 
 
 # ------------------------------------------------------------------------------ TX (plant → TCU)
+#: The messages carrying sensor readings: per signal, in frame order, the ``SensorReadings``
+#: field it carries and whether it goes as an ``int`` (what the ``create_*`` builders below do).
+SENSOR_FRAMES: dict[str, tuple[tuple[str, str, bool], ...]] = {
+    EMS_ENGINE: (("EngineSpeed", "engine_speed_rpm", False), ("EngineTorqueActual", "engine_torque_actual_nm", False)),
+    MCU_MOTOR: (("MotorSpeed", "motor_speed_rpm", False), ("MotorTorqueActual", "motor_torque_actual_nm", False),
+                ("MotorTorqueLimit", "motor_torque_limit_nm", False)),
+    ESC_WHEEL_SPEEDS: (("WheelSpeedFL", "wheel_speed_fl_kmh", False), ("WheelSpeedFR", "wheel_speed_fr_kmh", False),
+                       ("WheelSpeedRL", "wheel_speed_rl_kmh", False), ("WheelSpeedRR", "wheel_speed_rr_kmh", False)),
+    CAS_CLUTCH: (("Clutch1Position", "clutch1_position_mm", False), ("Clutch2Position", "clutch2_position_mm", False),
+                 ("Clutch1Fault", "clutch1_fault", True), ("Clutch2Fault", "clutch2_fault", True)),
+    TSS_SHAFTS: (("InputShaft1Speed", "input_shaft1_speed_rpm", False),
+                 ("InputShaft2Speed", "input_shaft2_speed_rpm", False),
+                 ("Shaft1Gear", "shaft1_gear", True), ("Shaft2Gear", "shaft2_gear", True)),
+}
+
+
 def create_hcu_request(target_gear: int, driver_torque_demand_nm: float, inertia_phase_time_ms: float) -> dict[str, float]:
     return {
         "TargetGear": int(target_gear),

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from .params import PlantParams
@@ -89,6 +90,9 @@ class SensorModel:
         self._faults: dict[str, tuple[str, float | None]] = {}
         self._stuck_value: dict[str, float] = {}
         self._last: SensorReadings | None = None
+        #: the true values of the last reading taken by a :meth:`field_reader` (its readings,
+        #: ``_last``, are built from them only if a stuck fault needs them); None after measure_values
+        self._last_raw: tuple | None = None
         self._plain = _plain_measure(self._std, _GAUSS_INLINE)  # the no-fault path as straight-line code
 
     # --- fault hooks ----------------------------------------------------------------------------
@@ -104,8 +108,10 @@ class SensorModel:
         if kind == "stuck":
             if value is not None:
                 self._stuck_value[name] = value
-            elif self._last is not None:
-                self._stuck_value[name] = getattr(self._last, name)
+            else:
+                last = self._last_readings()
+                if last is not None:
+                    self._stuck_value[name] = getattr(last, name)
 
     def clear_fault(self, name: str) -> None:
         if name not in SENSOR_NAMES:
@@ -117,13 +123,41 @@ class SensorModel:
     def faults(self) -> dict[str, tuple[str, float | None]]:
         return dict(self._faults)
 
+    def _last_readings(self) -> SensorReadings | None:
+        """The readings of the last measurement (a field reader's built now from its true values:
+        it only runs without noise and faults, so they are the quantisation of those values)."""
+        raw = self._last_raw
+        if raw is not None:
+            readings = object.__new__(SensorReadings)
+            readings.__dict__.update(self._plain(raw, self._rng))  # (no noise: no draw)
+            self._last, self._last_raw = readings, None
+        return self._last
+
     # --- measurement ----------------------------------------------------------------------------
+    def field_reader(self, fields: Sequence[str], source: Callable[[], tuple]) -> Callable[[], tuple] | None:
+        """``read()`` → the readings of ``fields`` (a tuple, in that order) of
+        ``measure_values(source())``, computing only those — or ``None`` if this model draws noise
+        (every measurement then draws for every channel, in order: take :meth:`measure_values`).
+
+        A frame carries a few readings; the others of the measurement would be computed and
+        dropped. The reader quantises the ones asked for with the same generated operations as
+        the no-fault path of :meth:`measure_values`, and keeps the true values so that a later
+        stuck-at-current fault finds the readings of this measurement. While a sensor fault is
+        set it takes :meth:`measure_values` itself."""
+        if self._std:
+            return None
+        unknown = [f for f in fields if f not in _INDEX]
+        if unknown:
+            raise ValueError(f"unknown sensor(s) {', '.join(unknown)}; valid: {', '.join(SENSOR_NAMES)}")
+        return _field_reader(self, tuple(fields), source)
+
     def measure(self, raw: dict[str, float | int | bool]) -> SensorReadings:
         """``raw``: true values in CAN units for every name in :data:`SENSOR_NAMES`."""
         return self.measure_values(tuple(raw[n] for n in SENSOR_NAMES))
 
     def measure_values(self, raw: tuple) -> SensorReadings:
         """Like :meth:`measure` with the true values as a tuple in :data:`SENSOR_NAMES` order."""
+        self._last_raw = None
         if not self._faults:
             readings = object.__new__(SensorReadings)
             readings.__dict__.update(self._plain(raw, self._rng))  # fast path for the frozen dataclass
@@ -217,6 +251,33 @@ def _plain_measure(std: dict[str, float], inline_gauss: bool):
     lines.append("    return {" + ", ".join(items) + "}")
     exec(compile("\n".join(lines), "<sensor readings>", "exec"), ns)  # noqa: S102 - generated from the field list
     return ns["plain"]
+
+
+def _field_reader(model: SensorModel, fields: tuple[str, ...], source: Callable[[], tuple]) -> Callable[[], tuple]:
+    """:meth:`SensorModel.field_reader` written out: per field the line of :func:`_plain_measure`
+    (no noise) that gives its reading."""
+    ns: dict[str, object] = {"model": model, "source": source, "round": round, "bool": bool, "int": int,
+                             "RM": _ROUND_MAGIC, "RL": _ROUND_LIMIT, "getattr": getattr}
+    lines = ["def read():", "    raw = source()", "    if model._faults:",
+             "        r = model.measure_values(raw)",
+             "        return (" + "".join(f"r.{f}, " for f in fields) + ")",
+             "    model._last_raw = raw"]
+    out = []
+    for k, name in enumerate(fields):
+        i = _INDEX[name]
+        res = _RES_BY_INDEX[i]
+        lines.append(f"    a{k} = raw[{i}]")
+        if res is not None:
+            ns[f"r{i}"] = res
+            lines += [f"    q = a{k} / r{i}", f"    a{k} = ((q + RM) - RM if -RL < q < RL else round(q)) * r{i}"]
+        elif i in _BOOL_INDEX:
+            lines.append(f"    a{k} = bool(a{k})")
+        elif i in _INT_INDEX:
+            lines.append(f"    a{k} = int(a{k})")
+        out.append(f"a{k}, ")
+    lines.append("    return (" + "".join(out) + ")")
+    exec(compile("\n".join(lines), "<sensor field reader>", "exec"), ns)  # noqa: S102 - generated from the field list
+    return ns["read"]  # type: ignore[return-value]
 
 
 def _gauss_inline_matches() -> bool:

@@ -740,3 +740,63 @@ def test_sensor_fast_path_quantises_like_round():
     raw[0] = math.nan
     with pytest.raises(ValueError):
         plain(tuple(raw), None)
+
+
+def test_sensor_frame_builders_equal_saturated_readings():
+    """The emulator's sensor frames built from only the readings they carry (written-out readers
+    and saturation) equal the saturated ``create_*`` values of the whole measurement, key order
+    and types included — through a shift (clutch slip, synchronisers), beyond the DBC ranges,
+    with sensor faults set, and a stuck-at-current fault after a frame freezes that frame's
+    reading. With sensor noise there is no field reader (every measurement draws for all)."""
+    from hevcan.codec import CanCodec
+    from plant_emulator import plantcan
+
+    codec = CanCodec()
+    sat = plantcan.Saturator(codec)
+    create = {plantcan.EMS_ENGINE: plantcan.create_ems_engine, plantcan.MCU_MOTOR: plantcan.create_mcu_motor,
+              plantcan.ESC_WHEEL_SPEEDS: plantcan.create_esc_wheel_speeds,
+              plantcan.CAS_CLUTCH: plantcan.create_cas_clutch, plantcan.TSS_SHAFTS: plantcan.create_tss_shafts}
+    assert set(create) == set(plantcan.SENSOR_FRAMES)
+    p = PlantParams()
+    plant, ref = (Plant(p, InitialState(gear=1, vehicle_speed_kmh=21.0)) for _ in range(2))
+    tapped: list[float] = []
+    builders = {name: sat.sensor_builder(
+        name, plant.sensor_reader(tuple(f for _s, f, _i in items)),
+        tapped.append if name == plantcan.EMS_ENGINE else None)
+        for name, items in plantcan.SENSOR_FRAMES.items()}
+    schedule = [(0.0, PlantInputs(120.0, 20.0, 12.0, 0.0, 1, 2)), (0.3, PlantInputs(120.0, 20.0, 6.0, 9.0, 1, 2)),
+                (0.6, PlantInputs(260.0, -150.0, 0.0, 12.0, 0, 2)), (1.0, PlantInputs(0.0, 0.0, 0.0, 0.0, 0, 0))]
+    checked = 0
+    for k in range(1400):
+        t = k * 1e-3
+        u = [v for t0, v in schedule if t >= t0][-1]
+        plant.step(t, u)
+        ref.step(t, u)
+        if k == 700:
+            for pl in (plant, ref):
+                pl.set_sensor_fault("engine_speed_rpm", "offset", 1e6)  # beyond the DBC range
+                pl.set_sensor_fault("clutch1_position_mm", "stuck", -3.0)
+        if k == 900:
+            for pl in (plant, ref):
+                pl.clear_sensor_fault("engine_speed_rpm")
+                pl.clear_sensor_fault("clutch1_position_mm")
+        name = list(create)[k % len(create)]
+        got = builders[name]()
+        want = sat(name, create[name](ref.sensors()))
+        assert list(got.items()) == list(want.items()), (k, name)
+        assert [type(v) for v in got.values()] == [type(v) for v in want.values()], (k, name)
+        if name == plantcan.EMS_ENGINE:
+            assert tapped[-1] == ref.sensors().engine_speed_rpm
+        checked += 1
+    assert checked == 1400
+    # stuck at the current reading: the reading of the frame read last
+    builders[plantcan.TSS_SHAFTS]()
+    frozen = ref.sensors().input_shaft1_speed_rpm
+    plant.set_sensor_fault("input_shaft1_speed_rpm", "stuck")
+    run(plant, PlantInputs(100.0, 0.0, 12.0, 0.0, 1, 0), 1.4, 0.2)
+    assert builders[plantcan.TSS_SHAFTS]()["InputShaft1Speed"] == frozen
+    assert plant.sensors().input_shaft1_speed_rpm == frozen
+    noisy = Plant(p.with_overrides({"speed_noise_std_rpm": 5.0}), InitialState(gear=1, vehicle_speed_kmh=21.0))
+    assert noisy.sensor_reader(("engine_speed_rpm",)) is None
+    with pytest.raises(ValueError, match="valid"):
+        plant.sensor_reader(("no_such_sensor",))
