@@ -191,7 +191,9 @@ class E2EStateMachine:
 
 
 _NODATA, _INIT, _VALID, _INVALID = SmState.NODATA, SmState.INIT, SmState.VALID, SmState.INVALID
-_OK = FrameVerdict.OK
+#: enum members as module constants: a member read off its class (``SmState.VALID``) is an
+#: ``EnumType`` attribute lookup, ≈ 0.15 µs, on paths run for every frame and every cycle
+_OK, _REPEATED = FrameVerdict.OK, FrameVerdict.REPEATED
 _ST_OK, _ST_ERROR, _ST_NONEWDATA = E2EProfileStatus.OK, E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA
 
 
@@ -218,7 +220,7 @@ class MessageRxState:
     @property
     def valid(self) -> bool:
         """Same as :attr:`MessageStatus.valid` of its snapshot: E2E_SM VALID with values."""
-        return self.sm.state is SmState.VALID and self.values is not None
+        return self.sm.state is _VALID and self.values is not None
 
 
 @fast_init
@@ -239,7 +241,7 @@ class MessageStatus:
 
     @property
     def valid(self) -> bool:
-        return self.state is SmState.VALID and self.values is not None
+        return self.state is _VALID and self.values is not None
 
     def invalid_for_s(self, t_s: float) -> float:
         """While not VALID: time since the last good frame was received (∞ if none ever was).
@@ -465,7 +467,7 @@ class RxSupervisor:
                         verdict = FrameVerdict.REPEATED
                     elif delta > self._max_delta:
                         verdict = FrameVerdict.WRONG_SEQUENCE
-            if verdict is not FrameVerdict.REPEATED:
+            if verdict is not _REPEATED:
                 try:
                     values = self.codec.decode_checked(spec.frame_id, data)
                 except Exception:  # a CRC-valid frame cantools cannot decode is still only a bad frame
@@ -505,17 +507,17 @@ class RxSupervisor:
     def _feed(self, rx: MessageRxState, status: E2EProfileStatus, t_s: float) -> None:
         before = rx.sm.state
         after = rx.sm.check(status)
-        if after is SmState.VALID:
-            if before is not SmState.VALID:
+        if after is _VALID:
+            if before is not _VALID:
                 rx.valid_since_s = t_s
             if rx.values is not None:
                 rx.ever_valid = True
                 rx.last_valid_time_s = t_s
-        elif before is SmState.VALID or (before is SmState.INIT and after is SmState.INVALID):
+        elif before is _VALID or (before is _INIT and after is _INVALID):
             rx.valid_since_s = None
             rx.invalid_events += 1
             self._invalid_events += 1
-            if status is E2EProfileStatus.NONEWDATA:
+            if status is _ST_NONEWDATA:
                 self._timeouts += 1
 
     # ------------------------------------------------------------------ per cycle
@@ -535,7 +537,7 @@ class RxSupervisor:
                 or t_s - rx.last_frame_time_s > self.nonewdata_after_cycles * rx.spec.cycle_time_s
             ):
                 rx.missing_cycles += 1
-                self._feed(rx, E2EProfileStatus.NONEWDATA, t_s)
+                self._feed(rx, _ST_NONEWDATA, t_s)
             elif rx.sm.state is _VALID and rx.values is not None:
                 rx.last_valid_time_s = t_s
             rx.frames_since_tick = 0
@@ -575,7 +577,7 @@ class RxSupervisor:
         return tuple(self._by_name)
 
     def all_valid(self) -> bool:
-        return all(rx.sm.state is SmState.VALID and rx.values is not None for rx in self._rx.values())
+        return all(rx.sm.state is _VALID and rx.values is not None for rx in self._rx.values())
 
     def counters(self) -> RxCounters:
         return RxCounters(

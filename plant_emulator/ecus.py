@@ -17,6 +17,7 @@ The sending side (sensor values → frame values) is in :mod:`plant_emulator.pla
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -27,6 +28,7 @@ from . import plantcan
 from .scenario import Scenario
 
 COMMAND_TIMEOUT_S = 0.100  # docs/DESIGN.md §4.2: fallback when valid commands stop for 100 ms
+_INF = math.inf
 
 #: What a command guard reads of a message's supervision: a snapshot (``MessageStatus``) or the
 #: supervisor's live state (``MessageRxState``, what the emulator passes every cycle): ``valid``,
@@ -71,7 +73,7 @@ class CommandGuard:
     def next_change_s(self, status_valid: bool) -> float:
         """Earliest time the decision can change without a new frame or tick (∞ if none)."""
         if status_valid or self.fallback:
-            return float("inf")
+            return _INF
         return self.last_valid_s + self.timeout_s - 1e-9
 
 

@@ -47,6 +47,7 @@ from .scenario import Scenario
 SUPERVISION_CYCLE_MS = 10
 _NAN = math.nan
 _OK = FrameVerdict.OK
+_HOLD = plantcan.GEAR_TARGET_HOLD
 
 
 @fast_init
@@ -171,6 +172,10 @@ class Emulator:
         self.scenario_start_s = 0.0  # bus time at which the scenario time is 0
         self.safe_state_seen_s: float | None = None  # first TCU_Status with SHIFT_PHASE SAFE_STATE
         self._status_id = self.codec.spec(plantcan.TCU_STATUS).frame_id
+        #: the supervisor's live states of the TCU messages (read every cycle)
+        self._rx_states = tuple(self.rx.rx_state(n) for n in (
+            plantcan.TCU_MOTOR_TORQUE_REQ, plantcan.TCU_CLUTCH_CMD, plantcan.TCU_GEAR_CMD, plantcan.TCU_STATUS,
+            plantcan.TCU_CONTROL_DEBUG))
 
     # ------------------------------------------------------------------ start-up hold
     def tcu_commands_valid(self) -> bool:
@@ -193,7 +198,7 @@ class Emulator:
         self._commands = None  # a received frame may change what last_commands reports
         if msg.arbitration_id in self._cmd_ids:
             self._cmd_dirty = True
-        elif (msg.arbitration_id == self._status_id and verdict is FrameVerdict.OK
+        elif (msg.arbitration_id == self._status_id and verdict is _OK
               and self.safe_state_seen_s is None and not self.holding):
             values = self.rx.rx_state(plantcan.TCU_STATUS).values
             if values is not None and plantcan.tcu_status_safe_state(values, self._phase_names):
@@ -318,11 +323,8 @@ class Emulator:
         return out
 
     def _update_commands(self, t_s: float) -> None:
-        rx = self.rx
         # the live supervision state, read now (the guards read valid / values / rx_time_s)
-        st_m = rx.rx_state(plantcan.TCU_MOTOR_TORQUE_REQ)
-        st_c = rx.rx_state(plantcan.TCU_CLUTCH_CMD)
-        st_g = rx.rx_state(plantcan.TCU_GEAR_CMD)
+        st_m, st_c, st_g = self._rx_states[:3]
         self.mcu.update_command(st_m, t_s)
         self.cas.update(st_c, t_s)
         self.tss.update(st_g, self._engaged_gears, t_s)
@@ -362,34 +364,36 @@ class Emulator:
         return cmd
 
     def _parse_commands(self) -> ReceivedCommands:
-        st = self.rx.rx_state  # only the published values are read: no snapshot needed
+        # only the published values are read (no snapshot needed), with the plantcan parsers'
+        # conversions written out: the five records would be built and dropped every 10 ms
+        st_m, st_c, st_g, st_s, st_d = self._rx_states
         motor, active = _NAN, False
         c1 = c2 = _NAN
         g1 = g2 = cur = tgt = None
         phase = "NONE"
         slip_est = slip_ref = t_est = t_ref = _NAN
-        v = st(plantcan.TCU_MOTOR_TORQUE_REQ).values
-        if v is not None:
-            m = plantcan.parse_tcu_motor_torque_req(v)
-            motor, active = m.motor_torque_nm, m.intervention_active
-        v = st(plantcan.TCU_CLUTCH_CMD).values
-        if v is not None:
-            c = plantcan.parse_tcu_clutch_cmd(v)
-            c1, c2 = c.clutch1_position_mm, c.clutch2_position_mm
-        v = st(plantcan.TCU_GEAR_CMD).values
-        if v is not None:
-            g = plantcan.parse_tcu_gear_cmd(v)
-            g1 = None if g.shaft1_gear == plantcan.GEAR_TARGET_HOLD else g.shaft1_gear
-            g2 = None if g.shaft2_gear == plantcan.GEAR_TARGET_HOLD else g.shaft2_gear
-        v = st(plantcan.TCU_STATUS).values
-        if v is not None:
-            s = plantcan.parse_tcu_status(v, self._phase_names)
-            phase, cur, tgt = s.shift_phase, s.current_gear, s.target_gear
-        v = st(plantcan.TCU_CONTROL_DEBUG).values
-        if v is not None:
-            d = plantcan.parse_tcu_control_debug(v)
-            slip_est, slip_ref = d.slip_speed_estimate_rad_s, d.slip_speed_reference_rad_s
-            t_est, t_ref = d.output_torque_estimate_nm, d.output_torque_reference_nm
+        v = st_m.values
+        if v is not None:  # plantcan.parse_tcu_motor_torque_req
+            motor, active = float(v["MotorTorqueRequest"]), bool(v["TorqueInterventionActive"])
+        v = st_c.values
+        if v is not None:  # plantcan.parse_tcu_clutch_cmd
+            c1, c2 = float(v["Clutch1PositionTarget"]), float(v["Clutch2PositionTarget"])
+        v = st_g.values
+        if v is not None:  # plantcan.parse_tcu_gear_cmd
+            g1, g2 = int(v["Shaft1GearTarget"]), int(v["Shaft2GearTarget"])
+            if g1 == _HOLD:
+                g1 = None
+            if g2 == _HOLD:
+                g2 = None
+        v = st_s.values
+        if v is not None:  # plantcan.parse_tcu_status
+            cur, tgt = int(v["CurrentGear"]), int(v["TargetGear"])
+            raw = int(v["ShiftPhase"])
+            phase = self._phase_names.get(raw, str(raw))
+        v = st_d.values
+        if v is not None:  # plantcan.parse_tcu_control_debug
+            slip_est, slip_ref = float(v["SlipSpeedEstimate"]), float(v["SlipSpeedReference"])
+            t_est, t_ref = float(v["OutputTorqueEstimate"]), float(v["OutputTorqueReference"])
         return ReceivedCommands(motor, active, c1, c2, g1, g2, phase, cur, tgt, slip_est, slip_ref, t_est, t_ref)
 
     @property
