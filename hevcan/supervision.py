@@ -193,7 +193,7 @@ class E2EStateMachine:
 _NODATA, _INIT, _VALID, _INVALID = SmState.NODATA, SmState.INIT, SmState.VALID, SmState.INVALID
 #: enum members as module constants: a member read off its class (``SmState.VALID``) is an
 #: ``EnumType`` attribute lookup, ≈ 0.15 µs, on paths run for every frame and every cycle
-_OK, _REPEATED = FrameVerdict.OK, FrameVerdict.REPEATED
+_OK, _REPEATED, _UNKNOWN_ID = FrameVerdict.OK, FrameVerdict.REPEATED, FrameVerdict.UNKNOWN_ID
 _ST_OK, _ST_ERROR, _ST_NONEWDATA = E2EProfileStatus.OK, E2EProfileStatus.ERROR, E2EProfileStatus.NONEWDATA
 
 
@@ -419,7 +419,7 @@ class RxSupervisor:
             if (rx is None and frame_id not in self._known_ids and not msg.is_error_frame  # type: ignore[attr-defined]
                     and not msg.is_remote_frame):  # type: ignore[attr-defined]
                 self._unknown += 1  # an ID that is neither ours, nor consumed, nor diagnostic
-                return FrameVerdict.UNKNOWN_ID
+                return _UNKNOWN_ID
             return self.on_frame(
                 frame_id,
                 msg.data,  # type: ignore[attr-defined]

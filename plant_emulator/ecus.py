@@ -118,6 +118,11 @@ class Hcu:
         o = self.output
         return plantcan.create_hcu_request(o.target_gear, o.driver_demand_nm, o.inertia_phase_time_ms)
 
+    def frame_args(self) -> tuple[int, float, float]:
+        """:func:`plantcan.create_hcu_request`'s arguments for :meth:`frame_values`."""
+        o = self.output
+        return o.target_gear, o.driver_demand_nm, o.inertia_phase_time_ms
+
 
 class Ems:
     """Engine management: follows the HCU's engine torque request (lag/limit are in the plant),

@@ -132,20 +132,27 @@ class Emulator:
             plantcan.TSS_SHAFTS: lambda: plantcan.create_tss_shafts(self._sensors()),
             plantcan.PLANT_TRUTH: lambda: plantcan.create_plant_truth(self.plant.truth()),
         }
-        if hasattr(self.plant, "truth_frame_values"):  # the four values without the whole snapshot
-            builders[plantcan.PLANT_TRUTH] = lambda: plantcan.create_plant_truth_values(*self.plant.truth_frame_values())
-        # sensor frames from the few readings they carry, saturated as they are built (a frame
-        # takes 2-4 of the 17 readings of a measurement; without sensor noise a reading is a
-        # function of the plant state alone, so each frame reads its own)
-        saturated: set[str] = set()
+        # builders written out with the saturation (one generated function per message, no
+        # intermediate dict or record): the HCU request, the plant's four truth values without
+        # the whole snapshot, and the sensor frames from only the 2-4 of the 17 readings they
+        # carry (without sensor noise a reading is a function of the plant state alone, so each
+        # frame reads its own)
+        sat = self._saturate
+        builders[plantcan.HCU_REQUEST] = sat.builder(plantcan.HCU_REQUEST, plantcan.HCU_REQUEST_SIGNALS,
+                                                     self.hcu.frame_args)
+        saturated = {plantcan.HCU_REQUEST}
+        if hasattr(self.plant, "truth_frame_values"):
+            builders[plantcan.PLANT_TRUTH] = sat.builder(plantcan.PLANT_TRUTH, plantcan.PLANT_TRUTH_SIGNALS,
+                                                         self.plant.truth_frame_values)
+            saturated.add(plantcan.PLANT_TRUTH)
         reader = getattr(self.plant, "sensor_reader", None)
         if reader is not None:
             for name, items in plantcan.SENSOR_FRAMES.items():
                 read = reader(tuple(field for _signal, field, _as_int in items))
-                if read is None:  # noisy sensors: one measurement per millisecond, as above
+                if read is None:  # noisy sensors: the builders above (one measurement per millisecond)
                     break
                 tap = self.ems.measure if name == plantcan.EMS_ENGINE else None
-                builders[name] = self._saturate.sensor_builder(name, read, tap)
+                builders[name] = sat.sensor_builder(name, read, tap)
                 saturated.add(name)
         self._schedule = []
         for name in plantcan.TX_MESSAGES:

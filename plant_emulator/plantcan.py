@@ -11,7 +11,7 @@ RX: ``parse_<message>()`` turns the decoded values of a TCU frame (as published 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from hevcan.codec import CanCodec
@@ -89,22 +89,29 @@ class Saturator:
         message's fields in :data:`SENSOR_FRAMES` order, written out once. ``tap`` (optional) is
         called with the first reading before it is saturated (the EMS's own engine-speed
         measurement)."""
+        return self.builder(name, [(signal, as_int) for signal, _field, as_int in SENSOR_FRAMES[name]], read, tap)
+
+    def builder(self, name: str, signals: Sequence[tuple[str, bool]], read: Callable[[], tuple],
+                tap: Callable[[float], object] | None = None) -> Callable[[], dict[str, float]]:
+        """``build()`` → ``self(name, {signal: value, …})`` for the values ``read()`` returns, in
+        the order of ``signals`` (``(signal, as_int)``: ``as_int`` converts the value with
+        ``int()`` first, as the ``create_*`` builders do), the dict built and saturated in one
+        written-out function; ``tap`` as in :meth:`sensor_builder`."""
         ranges = self._ranges[name]
-        items = SENSOR_FRAMES[name]
         ns: dict[str, object] = {"read": read, "tap": tap, "int": int}
-        names = [f"a{k}" for k in range(len(items))]
+        names = [f"a{k}" for k in range(len(signals))]
         lines = ["def build():", f"    {', '.join(names)}, = read()"]
         if tap is not None:
             lines.append("    tap(a0)")
-        for k, (signal, _field, as_int) in enumerate(items):
+        for k, (signal, as_int) in enumerate(signals):
             lo, hi = ranges[signal]
             ns[f"lo{k}"], ns[f"hi{k}"] = lo, hi
             if as_int:
                 lines.append(f"    a{k} = int(a{k})")
             lines += [f"    if a{k} < lo{k} or a{k} != a{k}:", f"        a{k} = lo{k}",
                       f"    elif a{k} > hi{k}:", f"        a{k} = hi{k}"]
-        lines.append("    return {" + ", ".join(f"{sig!r}: a{k}" for k, (sig, _f, _i) in enumerate(items)) + "}")
-        exec(compile("\n".join(lines), f"<sensor frame {name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
+        lines.append("    return {" + ", ".join(f"{sig!r}: a{k}" for k, (sig, _i) in enumerate(signals)) + "}")
+        exec(compile("\n".join(lines), f"<frame builder {name}>", "exec"), ns)  # noqa: S102 - generated from the DBC
         return ns["build"]  # type: ignore[return-value]
 
 
@@ -185,6 +192,13 @@ def create_tss_shafts(s: SensorReadings) -> dict[str, float]:
         "Shaft1Gear": int(s.shaft1_gear),
         "Shaft2Gear": int(s.shaft2_gear),
     }
+
+
+#: :func:`create_hcu_request`'s signals in argument order (``(signal, as_int)``)
+HCU_REQUEST_SIGNALS = (("TargetGear", True), ("DriverTorqueDemand", False), ("InertiaPhaseTimeTarget", False))
+#: :func:`create_plant_truth_values`'s signals in argument order (``(signal, as_int)``)
+PLANT_TRUTH_SIGNALS = (("OutputShaftTorque", False), ("Clutch2Slip", False), ("VehicleAccel", False),
+                       ("ClutchEnergy", False))
 
 
 def create_plant_truth(truth: PlantTruth) -> dict[str, float]:

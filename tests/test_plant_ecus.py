@@ -95,6 +95,25 @@ def test_hcu_sends_scenario_target_gear_demand_and_inertia_time(codec: CanCodec,
         assert v["InertiaPhaseTimeTarget"] == pytest.approx(400.0)
 
 
+def test_hcu_frame_builder_equals_saturated_request(codec: CanCodec, upshift) -> None:
+    """The emulator's written-out HCU_Request builder gives the saturated ``create_hcu_request``
+    values (key order and types), over the scenario and for a demand beyond the DBC range."""
+    emu = Emulator(upshift, codec)
+    sat = plantcan.Saturator(codec)
+    build = sat.builder(plantcan.HCU_REQUEST, plantcan.HCU_REQUEST_SIGNALS, emu.hcu.frame_args)
+    for k in range(0, 3500, 7):
+        emu.hcu.update(k / 1000.0)
+        got, want = build(), sat(plantcan.HCU_REQUEST, emu.hcu.frame_values())
+        assert list(got.items()) == list(want.items()) and [type(v) for v in got.values()] == [
+            type(v) for v in want.values()], k
+    far = dataclasses.replace(upshift, driver_torque_nm=1e9)
+    emu = Emulator(far, codec)
+    build = sat.builder(plantcan.HCU_REQUEST, plantcan.HCU_REQUEST_SIGNALS, emu.hcu.frame_args)
+    got = build()
+    assert got == sat(plantcan.HCU_REQUEST, emu.hcu.frame_values())
+    assert got["DriverTorqueDemand"] < 1e9  # saturated at the DBC maximum
+
+
 def test_reference_shift_initial_state(codec: CanCodec, upshift) -> None:
     # docs/DESIGN.md §2.4 conditions (≈ 21 km/h in 1st): upshift_1_2 itself starts at 14 km/h so that the
     # car reaches them when the speed change begins (after preselect and torque phase)

@@ -745,7 +745,8 @@ def test_sensor_fast_path_quantises_like_round():
 def test_sensor_frame_builders_equal_saturated_readings():
     """The emulator's sensor frames built from only the readings they carry (written-out readers
     and saturation) equal the saturated ``create_*`` values of the whole measurement, key order
-    and types included — through a shift (clutch slip, synchronisers), beyond the DBC ranges,
+    and types included (and the PLANT_Truth frame's written-out builder its saturated
+    ``create_plant_truth``) — through a shift (clutch slip, synchronisers), beyond the DBC ranges,
     with sensor faults set, and a stuck-at-current fault after a frame freezes that frame's
     reading. With sensor noise there is no field reader (every measurement draws for all)."""
     from hevcan.codec import CanCodec
@@ -780,6 +781,9 @@ def test_sensor_frame_builders_equal_saturated_readings():
             for pl in (plant, ref):
                 pl.clear_sensor_fault("engine_speed_rpm")
                 pl.clear_sensor_fault("clutch1_position_mm")
+        truth_frame = sat.builder(plantcan.PLANT_TRUTH, plantcan.PLANT_TRUTH_SIGNALS, plant.truth_frame_values)()
+        want_truth = sat(plantcan.PLANT_TRUTH, plantcan.create_plant_truth(ref.truth()))
+        assert list(truth_frame.items()) == list(want_truth.items()), k
         name = list(create)[k % len(create)]
         got = builders[name]()
         want = sat(name, create[name](ref.sensors()))
