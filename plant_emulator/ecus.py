@@ -97,6 +97,8 @@ class Hcu:
         self.scenario = scenario
         self._engine_max = scenario.plant.engine_torque_max_nm
         self._base = scenario.motor_base_torque_nm
+        # the window [from, until) of times in which the output cannot change (see update)
+        self._steady: tuple[Scenario, float, float] | None = None
         self.output = self.update(0.0)
 
     def split(self, demand_nm: float) -> tuple[float, float]:
@@ -105,14 +107,26 @@ class Hcu:
 
     def update(self, t_s: float) -> HcuOutput:
         sc = self.scenario
+        steady = self._steady
+        if steady is not None and steady[0] is sc and steady[1] <= t_s and t_s + 1e-9 < steady[2]:
+            return self.output  # no event reached since the last evaluation, constant demand
         demand = sc.driver_demand_at(t_s)
         gear = sc.target_gear_at(t_s)
         out = getattr(self, "output", None)
-        if out is not None and out.driver_demand_nm == demand and out.target_gear == gear:
-            return out  # unchanged (the common case): no new object
-        engine, motor = self.split(demand)
-        self.output = HcuOutput(gear, demand, sc.inertia_phase_time_ms, engine, motor)
-        return self.output
+        if out is None or out.driver_demand_nm != demand or out.target_gear != gear:
+            engine, motor = self.split(demand)
+            out = self.output = HcuOutput(gear, demand, sc.inertia_phase_time_ms, engine, motor)
+        # Scenario.target_gear_at takes the leading events with t + 1e-9 ≥ t_event; from t_s on
+        # that prefix only grows (float addition is monotonic), first when the next event is
+        # reached: until then, with a constant demand (no profile), the output stays this one
+        self._steady = None
+        if not sc.driver_demand_scale:
+            events = sc.events
+            n = 0
+            while n < len(events) and t_s + 1e-9 >= events[n].t_s:
+                n += 1
+            self._steady = (sc, t_s, events[n].t_s if n < len(events) else math.inf)
+        return out
 
     def frame_values(self) -> dict[str, float]:
         o = self.output

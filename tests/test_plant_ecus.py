@@ -290,3 +290,25 @@ def test_saturator_written_out_clips_like_the_loop(codec: CanCodec) -> None:
                     for k, v in values.items() for lo, hi in [ranges[k]]}
             got = sat(name, dict(values))
             assert got == want, name
+
+
+def test_hcu_output_follows_the_scenario_at_every_time(upshift) -> None:
+    """The HCU's output (kept between events while the demand is constant) is the scenario's
+    target gear and demand at every time: on the 1 ms grid, just around each event time, after
+    time goes back, and with a demand profile."""
+    from plant_emulator.ecus import Hcu
+    from plant_emulator.scenario import GearEvent
+
+    events = (GearEvent(0.5, 2), GearEvent(0.5, 3), GearEvent(1.2, 4))
+    cases = [upshift, dataclasses.replace(upshift, events=events),
+             dataclasses.replace(upshift, events=events, driver_demand_scale=((0.0, 1.0), (2.0, 0.5)))]
+    for sc in cases:
+        hcu = Hcu(sc)
+        times = [k / 1000.0 for k in range(0, 2000, 3)]
+        for ev in sc.events:
+            times += [ev.t_s - 1e-9, ev.t_s - 2e-9, ev.t_s - 1e-9 + 1e-16, ev.t_s]
+        times += [0.2, 0.7, 0.1, 1.5, 0.0]  # back and forth
+        for t in times:
+            out = hcu.update(t)
+            assert (out.target_gear, out.driver_demand_nm) == (sc.target_gear_at(t), sc.driver_demand_at(t)), (sc.name, t)
+            assert out is hcu.output
