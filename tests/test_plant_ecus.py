@@ -95,6 +95,25 @@ def test_hcu_sends_scenario_target_gear_demand_and_inertia_time(codec: CanCodec,
         assert v["InertiaPhaseTimeTarget"] == pytest.approx(400.0)
 
 
+def test_hcu_frame_builder_equals_saturated_request(codec: CanCodec, upshift) -> None:
+    """The emulator's written-out HCU_Request builder gives the saturated ``create_hcu_request``
+    values (key order and types), over the scenario and for a demand beyond the DBC range."""
+    emu = Emulator(upshift, codec)
+    sat = plantcan.Saturator(codec)
+    build = sat.builder(plantcan.HCU_REQUEST, plantcan.HCU_REQUEST_SIGNALS, emu.hcu.frame_args)
+    for k in range(0, 3500, 7):
+        emu.hcu.update(k / 1000.0)
+        got, want = build(), sat(plantcan.HCU_REQUEST, emu.hcu.frame_values())
+        assert list(got.items()) == list(want.items()) and [type(v) for v in got.values()] == [
+            type(v) for v in want.values()], k
+    far = dataclasses.replace(upshift, driver_torque_nm=1e9)
+    emu = Emulator(far, codec)
+    build = sat.builder(plantcan.HCU_REQUEST, plantcan.HCU_REQUEST_SIGNALS, emu.hcu.frame_args)
+    got = build()
+    assert got == sat(plantcan.HCU_REQUEST, emu.hcu.frame_values())
+    assert got["DriverTorqueDemand"] < 1e9  # saturated at the DBC maximum
+
+
 def test_reference_shift_initial_state(codec: CanCodec, upshift) -> None:
     # docs/DESIGN.md §2.4 conditions (≈ 21 km/h in 1st): upshift_1_2 itself starts at 14 km/h so that the
     # car reaches them when the speed change begins (after preselect and torque phase)
@@ -271,3 +290,25 @@ def test_saturator_written_out_clips_like_the_loop(codec: CanCodec) -> None:
                     for k, v in values.items() for lo, hi in [ranges[k]]}
             got = sat(name, dict(values))
             assert got == want, name
+
+
+def test_hcu_output_follows_the_scenario_at_every_time(upshift) -> None:
+    """The HCU's output (kept between events while the demand is constant) is the scenario's
+    target gear and demand at every time: on the 1 ms grid, just around each event time, after
+    time goes back, and with a demand profile."""
+    from plant_emulator.ecus import Hcu
+    from plant_emulator.scenario import GearEvent
+
+    events = (GearEvent(0.5, 2), GearEvent(0.5, 3), GearEvent(1.2, 4))
+    cases = [upshift, dataclasses.replace(upshift, events=events),
+             dataclasses.replace(upshift, events=events, driver_demand_scale=((0.0, 1.0), (2.0, 0.5)))]
+    for sc in cases:
+        hcu = Hcu(sc)
+        times = [k / 1000.0 for k in range(0, 2000, 3)]
+        for ev in sc.events:
+            times += [ev.t_s - 1e-9, ev.t_s - 2e-9, ev.t_s - 1e-9 + 1e-16, ev.t_s]
+        times += [0.2, 0.7, 0.1, 1.5, 0.0]  # back and forth
+        for t in times:
+            out = hcu.update(t)
+            assert (out.target_gear, out.driver_demand_nm) == (sc.target_gear_at(t), sc.driver_demand_at(t)), (sc.name, t)
+            assert out is hcu.output
