@@ -35,12 +35,9 @@ Public API for callers that run many cases in memory (campaigns)::
 
 from __future__ import annotations
 
-import gc
 import math
-import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -296,42 +293,6 @@ def _truth_tuple(truth, fields: dict[str, int]) -> tuple:
 # ---------------------------------------------------------------------------------------------
 # the engine
 # ---------------------------------------------------------------------------------------------
-#: Allocations between two young-generation collections while a lockstep loop runs (Python's
-#: default is 700). The loop allocates a few hundred container objects per simulated millisecond
-#: (frames, value dicts, trace rows) and makes almost no reference cycles; at the default
-#: threshold the collector runs every 2-3 ms of simulated time and each run cascades into the older
-#: generations that hold the growing trace: about 2 % of the loop for nothing. Cycles are still
-#: collected, only less often; the thresholds are restored when the last loop ends.
-GC_YOUNG_THRESHOLD = 20000
-
-_gc_lock = threading.Lock()
-_gc_users = 0
-_gc_saved: tuple[int, ...] = ()
-
-
-@contextmanager
-def relaxed_young_gc(threshold: int = GC_YOUNG_THRESHOLD) -> Iterator[None]:
-    """Raise the collector's young-generation threshold to ``threshold`` while the block runs.
-
-    Loops running at once in several threads (a campaign's workers) share one setting: the first
-    to enter saves the thresholds, the last to leave restores them. A threshold the program set
-    higher already is kept."""
-    global _gc_users, _gc_saved
-    with _gc_lock:
-        if _gc_users == 0:
-            _gc_saved = gc.get_threshold()
-            if _gc_saved[0] and _gc_saved[0] < threshold:
-                gc.set_threshold(threshold, *_gc_saved[1:])
-        _gc_users += 1
-    try:
-        yield
-    finally:
-        with _gc_lock:
-            _gc_users -= 1
-            if _gc_users == 0:
-                gc.set_threshold(*_gc_saved)
-
-
 #: An injector: raw frames a third node sends at ``t_s`` (delivered to the TCU and the plant).
 Injector = Callable[[float], list[can.Message]]
 
@@ -379,13 +340,6 @@ class Lockstep:
         return self.steps_done * PLANT_DT_S
 
     def run(self, n_steps: int, progress: Callable[[float], None] | None = None) -> Lockstep:
-        """Run ``n_steps`` milliseconds from where the last run ended (``progress(t_s)`` every
-        500 ms of simulated time); returns ``self``."""
-        with relaxed_young_gc():
-            self._run(n_steps, progress)
-        return self
-
-    def _run(self, n_steps: int, progress: Callable[[float], None] | None) -> None:
         emulator, tcu = self.emulator, self.tcu
         exchange = open_exchange(self.transport, self.listeners)
         plant_port = exchange.port("plant")
@@ -465,6 +419,7 @@ class Lockstep:
         finally:
             self.wall_time_s += time.perf_counter() - wall0
             exchange.shutdown()
+        return self
 
     def cycle_percentile_ms(self, q: float) -> float:
         st = sorted(self.cycle_times_s)
