@@ -47,7 +47,6 @@ from .scenario import Scenario
 SUPERVISION_CYCLE_MS = 10
 _NAN = math.nan
 _OK = FrameVerdict.OK
-_HOLD = plantcan.GEAR_TARGET_HOLD
 
 
 @fast_init
@@ -371,37 +370,10 @@ class Emulator:
         return cmd
 
     def _parse_commands(self) -> ReceivedCommands:
-        # only the published values are read (no snapshot needed), with the plantcan parsers'
-        # conversions written out: the five records would be built and dropped every 10 ms
+        # only the published values are read: no snapshot needed
         st_m, st_c, st_g, st_s, st_d = self._rx_states
-        motor, active = _NAN, False
-        c1 = c2 = _NAN
-        g1 = g2 = cur = tgt = None
-        phase = "NONE"
-        slip_est = slip_ref = t_est = t_ref = _NAN
-        v = st_m.values
-        if v is not None:  # plantcan.parse_tcu_motor_torque_req
-            motor, active = float(v["MotorTorqueRequest"]), bool(v["TorqueInterventionActive"])
-        v = st_c.values
-        if v is not None:  # plantcan.parse_tcu_clutch_cmd
-            c1, c2 = float(v["Clutch1PositionTarget"]), float(v["Clutch2PositionTarget"])
-        v = st_g.values
-        if v is not None:  # plantcan.parse_tcu_gear_cmd
-            g1, g2 = int(v["Shaft1GearTarget"]), int(v["Shaft2GearTarget"])
-            if g1 == _HOLD:
-                g1 = None
-            if g2 == _HOLD:
-                g2 = None
-        v = st_s.values
-        if v is not None:  # plantcan.parse_tcu_status
-            cur, tgt = int(v["CurrentGear"]), int(v["TargetGear"])
-            raw = int(v["ShiftPhase"])
-            phase = self._phase_names.get(raw, str(raw))
-        v = st_d.values
-        if v is not None:  # plantcan.parse_tcu_control_debug
-            slip_est, slip_ref = float(v["SlipSpeedEstimate"]), float(v["SlipSpeedReference"])
-            t_est, t_ref = float(v["OutputTorqueEstimate"]), float(v["OutputTorqueReference"])
-        return ReceivedCommands(motor, active, c1, c2, g1, g2, phase, cur, tgt, slip_est, slip_ref, t_est, t_ref)
+        return ReceivedCommands(*plantcan.received_commands(st_m.values, st_c.values, st_g.values, st_s.values,
+                                                            st_d.values, self._phase_names))
 
     @property
     def fallbacks_active(self) -> dict[str, bool]:

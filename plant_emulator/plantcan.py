@@ -81,7 +81,6 @@ class Saturator:
                 values[key] = hi
         return values
 
-
     def sensor_builder(self, name: str, read: Callable[[], tuple],
                        tap: Callable[[float], object] | None = None) -> Callable[[], dict[str, float]]:
         """``build()`` → the saturated values of sensor message ``name`` (:data:`SENSOR_FRAMES`):
@@ -298,6 +297,44 @@ def tcu_status_safe_state(v: Mapping[str, float], phase_names: Mapping[int, str]
     """``parse_tcu_status(v, phase_names).safe_state`` without building the record (the emulator
     asks it of every TCU_Status frame)."""
     return phase_names.get(int(v["ShiftPhase"])) == "SAFE_STATE"
+
+
+_NAN = float("nan")
+_NO_COMMANDS = (_NAN, False, _NAN, _NAN, None, None, "NONE", None, None, _NAN, _NAN, _NAN, _NAN)
+
+
+def received_commands(motor: Mapping[str, float] | None, clutch: Mapping[str, float] | None,
+                      gear: Mapping[str, float] | None, status: Mapping[str, float] | None,
+                      debug: Mapping[str, float] | None, phase_names: Mapping[int, str]) -> tuple:
+    """What the plant last received of the TCU, from the decoded values of its five messages
+    (``None``: none received yet), as one tuple: motor torque (N·m), intervention active, clutch 1
+    and 2 targets (mm), shaft 1 and 2 gear targets (``None`` for none or ``GEAR_TARGET_HOLD``),
+    shift phase name, current and target gear, slip estimate and reference (rad/s), output
+    torque estimate and reference (N·m); NaN / ``None`` / ``"NONE"`` where nothing was received.
+
+    The ``parse_tcu_*`` functions' conversions written out (the emulator asks for this every
+    10 ms for its trace; the five records would be built and dropped)."""
+    if motor is None and clutch is None and gear is None and status is None and debug is None:
+        return _NO_COMMANDS
+    m_tq, active, c1, c2, g1, g2, phase, cur, tgt, s_est, s_ref, t_est, t_ref = _NO_COMMANDS
+    if motor is not None:  # parse_tcu_motor_torque_req
+        m_tq, active = float(motor["MotorTorqueRequest"]), bool(motor["TorqueInterventionActive"])
+    if clutch is not None:  # parse_tcu_clutch_cmd
+        c1, c2 = float(clutch["Clutch1PositionTarget"]), float(clutch["Clutch2PositionTarget"])
+    if gear is not None:  # parse_tcu_gear_cmd
+        g1, g2 = int(gear["Shaft1GearTarget"]), int(gear["Shaft2GearTarget"])
+        if g1 == GEAR_TARGET_HOLD:
+            g1 = None
+        if g2 == GEAR_TARGET_HOLD:
+            g2 = None
+    if status is not None:  # parse_tcu_status
+        cur, tgt = int(status["CurrentGear"]), int(status["TargetGear"])
+        raw = int(status["ShiftPhase"])
+        phase = phase_names.get(raw, str(raw))
+    if debug is not None:  # parse_tcu_control_debug
+        s_est, s_ref = float(debug["SlipSpeedEstimate"]), float(debug["SlipSpeedReference"])
+        t_est, t_ref = float(debug["OutputTorqueEstimate"]), float(debug["OutputTorqueReference"])
+    return m_tq, active, c1, c2, g1, g2, phase, cur, tgt, s_est, s_ref, t_est, t_ref
 
 
 def parse_tcu_control_debug(v: Mapping[str, float]) -> ControlDebugInfo:

@@ -312,3 +312,36 @@ def test_hcu_output_follows_the_scenario_at_every_time(upshift) -> None:
             out = hcu.update(t)
             assert (out.target_gear, out.driver_demand_nm) == (sc.target_gear_at(t), sc.driver_demand_at(t)), (sc.name, t)
             assert out is hcu.output
+
+
+def test_received_commands_equal_the_parsers(codec: CanCodec) -> None:
+    """``plantcan.received_commands`` (the emulator's trace view of the TCU frames) gives what the
+    ``parse_tcu_*`` records hold, message by message, with HOLD gears as None and NaN / None /
+    "NONE" for a message not received."""
+    import math
+    import random
+
+    names = plantcan.shift_phase_names(codec)
+    rng = random.Random(3)
+    none = plantcan.received_commands(None, None, None, None, None, names)
+    assert none[6] == "NONE" and none[4] is none[5] is none[7] is none[8] is None
+    assert all(math.isnan(none[i]) for i in (0, 2, 3, 9, 10, 11, 12)) and none[1] is False
+    for _ in range(200):
+        m = {"MotorTorqueRequest": rng.uniform(-200, 200), "TorqueInterventionActive": rng.choice((0, 1))}
+        c = {"Clutch1PositionTarget": rng.uniform(0, 12), "Clutch2PositionTarget": rng.uniform(0, 12)}
+        g = {"Shaft1GearTarget": rng.choice((0, 1, 3, plantcan.GEAR_TARGET_HOLD)),
+             "Shaft2GearTarget": rng.choice((0, 2, 4, plantcan.GEAR_TARGET_HOLD))}
+        s = {"CurrentGear": rng.randint(0, 6), "TargetGear": rng.randint(0, 6), "ShiftPhase": rng.randint(0, 9)}
+        d = {"SlipSpeedEstimate": rng.uniform(-50, 50), "SlipSpeedReference": rng.uniform(-50, 50),
+             "OutputTorqueEstimate": rng.uniform(-900, 900), "OutputTorqueReference": rng.uniform(-900, 900)}
+        got = plantcan.received_commands(m, c, g, s, d, names)
+        pm, pc, pg = plantcan.parse_tcu_motor_torque_req(m), plantcan.parse_tcu_clutch_cmd(c), plantcan.parse_tcu_gear_cmd(g)
+        ps, pd = plantcan.parse_tcu_status(s, names), plantcan.parse_tcu_control_debug(d)
+        hold = plantcan.GEAR_TARGET_HOLD
+        want = (pm.motor_torque_nm, pm.intervention_active, pc.clutch1_position_mm, pc.clutch2_position_mm,
+                None if pg.shaft1_gear == hold else pg.shaft1_gear, None if pg.shaft2_gear == hold else pg.shaft2_gear,
+                ps.shift_phase, ps.current_gear, ps.target_gear, pd.slip_speed_estimate_rad_s,
+                pd.slip_speed_reference_rad_s, pd.output_torque_estimate_nm, pd.output_torque_reference_nm)
+        assert got == want
+        only_status = plantcan.received_commands(None, None, None, s, None, names)
+        assert only_status[6:9] == want[6:9] and math.isnan(only_status[0]) and only_status[4] is None
