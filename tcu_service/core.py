@@ -93,6 +93,11 @@ class CoreConfig:
     # J_in estimated from the measured input side before the landing and used in it
     # (InertiaPhaseControl._landing_inertia_correction)
     inertia_estimate: bool = True
+    # ... and the feed-forward takes over the whole inertia-torque deficit it measures, ramped in
+    # over this time, not only its change from the end of the rise (InertiaPhaseControl
+    # deficit_ramp_s; 0 = off). Envelope, 1000 cases: lock-up slip acceleration 98.9 → 99.8 %,
+    # lock-up shock 96.0 → 96.7 %, every limit 88.2 → 89.1 %
+    inertia_deficit_ramp_s: float = 0.05
     # with that estimate the input side's Q is good to a few per cent at any deceleration, so the
     # landing trusts it from its start (weight ramped in over 40 ms, d0 = 500 rad/s²)
     inertia_input_side_landing_estimated_rad_s2: float = 500.0
@@ -648,7 +653,8 @@ class TcuController:
                                            input_side_landing_estimated_rad_s2=self.config.inertia_input_side_landing_estimated_rad_s2,
                                            final_offset_rad_s=self.config.inertia_final_offset_rad_s if landing else 0.0,
                                            landing_torque_tau_s=self.config.inertia_landing_torque_tau_s if landing else 0.0,
-                                           landing_torque_rate_rad_s2=self.config.inertia_landing_torque_rate_rad_s2)
+                                           landing_torque_rate_rad_s2=self.config.inertia_landing_torque_rate_rad_s2,
+                                           deficit_ramp_s=self.config.inertia_deficit_ramp_s if landing else 0.0)
 
         plan = seq.plan
         assert plan is not None

@@ -146,6 +146,10 @@ class InertiaPhaseControl:
         Time constant (s; 0 = off) and weighting rate of the common-mode landing correction that
         brings the input-side clutch torque to the driver torque before the stick
         (:meth:`_landing_torque_shift`).
+    deficit_ramp_s : float
+        With ``inertia_estimate``: the feed-forward also takes over the inertia-torque deficit the
+        slip loop's integral carried when ``J_in`` was estimated, ramped in over this time (s);
+        0 = only its change from then on (:meth:`_landing_inertia_correction`).
     """
 
     def __init__(self, cal: Calibration, from_gear: int, to_gear: int,
@@ -162,7 +166,8 @@ class InertiaPhaseControl:
                  inertia_estimate: bool = False, input_side_landing_estimated_rad_s2: float = 0.0,
                  input_side_ramp_s: float = 0.04, final_offset_rad_s: float = 0.0,
                  stick_inertia_torque_fraction: float = 0.06, end_slip_rate_min_rad_s2: float = 5.0,
-                 landing_torque_tau_s: float = 0.0, landing_torque_rate_rad_s2: float = 30.0) -> None:
+                 landing_torque_tau_s: float = 0.0, landing_torque_rate_rad_s2: float = 30.0,
+                 deficit_ramp_s: float = 0.0) -> None:
         validate_gear_pair(from_gear, to_gear)
         if kind not in ("hinf", "pd"):
             raise ValueError(f"kind must be 'hinf' or 'pd', got {kind!r}")
@@ -195,6 +200,7 @@ class InertiaPhaseControl:
         self.end_slip_rate_min_rad_s2 = float(end_slip_rate_min_rad_s2)
         self.landing_torque_tau_s = float(landing_torque_tau_s)
         self.landing_torque_rate_rad_s2 = float(landing_torque_rate_rad_s2)
+        self.deficit_ramp_s = float(deficit_ramp_s)
         self._driver_nm: float | None = None
         self._landing_shift_nm = 0.0
         self.ff_preview_s = 1.5 * self.ts_s if ff_preview_s is None else float(ff_preview_s)
@@ -435,6 +441,17 @@ class InertiaPhaseControl:
         ``Ĵ_in`` is :class:`tcu_service.control.inputside.InputInertiaEstimator` over the rise
         (measured quantities only), frozen at its end ``τ₁``; the correction is zero through
         the hold (constant deceleration) as well; ``uff`` is modified in place.
+
+        With ``deficit_ramp_s`` > 0 the deficit at ``τ₁`` is taken over too, ramped in over that
+        time: ``uff += D(τ) − (1 − w) D(τ₁)``, ``w = min(1, (τ − τ₁)/deficit_ramp_s)``. The
+        change-only form assumes the integral holds all of ``D(τ₁)`` at ``τ₁`` and gives it back
+        as the deceleration falls; but the integral builds only what the slip error has asked
+        for by then (a heavy input side, ``J_in`` +15–25 %: ``D(τ₁)`` ≈ −20 … −30 N·m, the slip
+        already lagging its reference by a few rad/s), and the difference came back in the
+        landing as an input-torque error. With the whole measured deficit in the feed-forward
+        the integral keeps only what the estimate misses. Where the motor is at its power limit
+        through the hold the change is inert (the saturated command is the same; the anti-windup
+        holds the integral back).
         """
         ref = self.reference
         assert ref is not None
@@ -456,7 +473,11 @@ class InertiaPhaseControl:
         deficit = j_hat * self.ff.input_acceleration_rad_s2(r_m, self.road_load_nm) - (t_in_ff - t_c_ff)
         if self._inertia_known_s == tau_s:
             self._landing_inertia = (j_hat, deficit)
-        uff[0] += deficit - self._landing_inertia[1]
+        # the part of the deficit at τ₁ the slip loop's integral had not built up: the whole
+        # measured deficit is taken over by the feed-forward, ramped in (w: 0 → 1)
+        ramp = self.deficit_ramp_s
+        w = 0.0 if ramp <= 0.0 else min(1.0, (tau_s - self._inertia_known_s) / ramp)
+        uff[0] += deficit - (1.0 - w) * self._landing_inertia[1]
 
     @property
     def landing_inertia_kg_m2(self) -> float | None:
