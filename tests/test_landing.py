@@ -171,3 +171,45 @@ def test_landing_torque_shift_is_common_mode_and_only_in_the_landing():
     before = [d for tau, d in shifts[0.05] if tau < 0.15]
     assert before and all(d == 0.0 for d in before)
     assert shifts[0.05][-1][1] < -1.0  # Q above T_d: both commands brought down by the end
+
+
+def test_feedforward_takes_over_the_whole_inertia_deficit_ramped_in():
+    """After the rise the feed-forward corrects its inertia torque by the deficit
+    ``D = Ĵ_in ω̇_in,ref − (T_in,ff − T_c,ff)`` measured with the estimate: with ``deficit_ramp_s``
+    = 0 only by its change since the end of the rise ``τ₁`` (zero at ``τ₁``), with a ramp by the
+    whole deficit, the part ``D(τ₁)`` blended in linearly over the ramp (also zero at ``τ₁``:
+    bumpless); nothing before ``τ₁``."""
+
+    class HeavyInputSide:  # the estimator's answer: a true J_in 20 % above the calibration
+        estimate_kg_m2 = 1.2 * NOMINAL.input_inertia_kg_m2
+
+        def update(self, *args) -> None:
+            pass
+
+    runs = {}
+    for ramp in (0.0, 0.05):
+        ipc = InertiaPhaseControl(NOMINAL, 1, 2, "hinf", ts_s=TS, duration_s=0.40, profile="smooth_landing",
+                                  input_side_landing_rad_s2=60.0, inertia_estimate=True, deficit_ramp_s=ramp)
+        ipc.start(0.0, 130.0, 1000.0, 100.0, 120.0, 0.0, driver_input_torque_nm=100.0)
+        ipc.inertia_estimator = HeavyInputSide()  # type: ignore[assignment]
+        ref = ipc.reference
+        assert ref is not None and ref.rise_end_s is not None
+        corr = []
+        for k in range(int(0.40 / TS) + 1):
+            uff = np.zeros(2)
+            ipc._landing_inertia_correction(k * TS, k * TS, uff, 300.0, 120.0, 100.0)
+            corr.append((k * TS, float(uff[0]), float(uff[1])))
+        runs[ramp] = (corr, ipc._landing_inertia[1], ipc._inertia_known_s)
+    (plain, d1_plain, t1), (ramped, d1, t1_r) = runs[0.0], runs[0.05]
+    assert t1 == t1_r and d1 == d1_plain
+    assert abs(d1) > 1.0  # a heavy input side: a real deficit at τ₁ (N·m)
+    assert any(tau > t1 + 0.05 for tau, _, _ in ramped)  # the ramp is complete within the phase
+    for (tau, c0, c0_clutch), (_, c, c_clutch) in zip(plain, ramped):
+        assert c0_clutch == 0.0 and c_clutch == 0.0  # only the input-torque feed-forward moves
+        if tau < t1 - 1e-12:
+            assert c0 == 0.0 and c == 0.0
+            continue
+        w = min(1.0, (tau - t1) / 0.05)
+        assert c - c0 == pytest.approx(w * d1, abs=1e-9)
+    at_t1 = next(c for tau, c, _ in ramped if abs(tau - t1) < 1e-12)
+    assert at_t1 == pytest.approx(0.0, abs=1e-9)
