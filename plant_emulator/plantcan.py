@@ -131,7 +131,8 @@ def _clipper(name: str, ranges: Mapping[str, tuple[float, float]]):
 
 # ------------------------------------------------------------------------------ TX (plant → TCU)
 #: The messages carrying sensor readings: per signal, in frame order, the ``SensorReadings``
-#: field it carries and whether it goes as an ``int`` (what the ``create_*`` builders below do).
+#: field it carries and whether it goes as an ``int``; the ``create_*`` builders below and the
+#: emulator's written-out sensor frames are both made from it.
 SENSOR_FRAMES: dict[str, tuple[tuple[str, str, bool], ...]] = {
     EMS_ENGINE: (("EngineSpeed", "engine_speed_rpm", False), ("EngineTorqueActual", "engine_torque_actual_nm", False)),
     MCU_MOTOR: (("MotorSpeed", "motor_speed_rpm", False), ("MotorTorqueActual", "motor_torque_actual_nm", False),
@@ -154,48 +155,35 @@ def create_hcu_request(target_gear: int, driver_torque_demand_nm: float, inertia
     }
 
 
+def _sensor_frame(name: str, s: SensorReadings) -> dict[str, float]:
+    """The values of sensor message ``name`` from the readings, as :data:`SENSOR_FRAMES` maps them."""
+    return {signal: int(getattr(s, field)) if as_int else getattr(s, field)
+            for signal, field, as_int in SENSOR_FRAMES[name]}
+
+
 def create_ems_engine(s: SensorReadings) -> dict[str, float]:
-    return {"EngineSpeed": s.engine_speed_rpm, "EngineTorqueActual": s.engine_torque_actual_nm}
+    return _sensor_frame(EMS_ENGINE, s)
 
 
 def create_mcu_motor(s: SensorReadings) -> dict[str, float]:
-    return {
-        "MotorSpeed": s.motor_speed_rpm,
-        "MotorTorqueActual": s.motor_torque_actual_nm,
-        "MotorTorqueLimit": s.motor_torque_limit_nm,
-    }
+    return _sensor_frame(MCU_MOTOR, s)
 
 
 def create_esc_wheel_speeds(s: SensorReadings) -> dict[str, float]:
-    return {
-        "WheelSpeedFL": s.wheel_speed_fl_kmh,
-        "WheelSpeedFR": s.wheel_speed_fr_kmh,
-        "WheelSpeedRL": s.wheel_speed_rl_kmh,
-        "WheelSpeedRR": s.wheel_speed_rr_kmh,
-    }
+    return _sensor_frame(ESC_WHEEL_SPEEDS, s)
 
 
 def create_cas_clutch(s: SensorReadings) -> dict[str, float]:
-    return {
-        "Clutch1Position": s.clutch1_position_mm,
-        "Clutch2Position": s.clutch2_position_mm,
-        "Clutch1Fault": int(s.clutch1_fault),
-        "Clutch2Fault": int(s.clutch2_fault),
-    }
+    return _sensor_frame(CAS_CLUTCH, s)
 
 
 def create_tss_shafts(s: SensorReadings) -> dict[str, float]:
-    return {
-        "InputShaft1Speed": s.input_shaft1_speed_rpm,
-        "InputShaft2Speed": s.input_shaft2_speed_rpm,
-        "Shaft1Gear": int(s.shaft1_gear),
-        "Shaft2Gear": int(s.shaft2_gear),
-    }
+    return _sensor_frame(TSS_SHAFTS, s)
 
 
 #: :func:`create_hcu_request`'s signals in argument order (``(signal, as_int)``)
 HCU_REQUEST_SIGNALS = (("TargetGear", True), ("DriverTorqueDemand", False), ("InertiaPhaseTimeTarget", False))
-#: :func:`create_plant_truth_values`'s signals in argument order (``(signal, as_int)``)
+#: PLANT_Truth's signals in the order of ``Plant.truth_frame_values`` (``(signal, as_int)``)
 PLANT_TRUTH_SIGNALS = (("OutputShaftTorque", False), ("Clutch2Slip", False), ("VehicleAccel", False),
                        ("ClutchEnergy", False))
 
@@ -206,17 +194,6 @@ def create_plant_truth(truth: PlantTruth) -> dict[str, float]:
         "Clutch2Slip": truth.slip2_rad_s,
         "VehicleAccel": truth.vehicle_accel_m_s2,
         "ClutchEnergy": truth.clutch_energy_j,
-    }
-
-
-def create_plant_truth_values(output_torque_nm: float, clutch2_slip_rad_s: float, vehicle_accel_m_s2: float,
-                              clutch_energy_j: float) -> dict[str, float]:
-    """:func:`create_plant_truth` from the four values (``Plant.truth_frame_values``)."""
-    return {
-        "OutputShaftTorque": output_torque_nm,
-        "Clutch2Slip": clutch2_slip_rad_s,
-        "VehicleAccel": vehicle_accel_m_s2,
-        "ClutchEnergy": clutch_energy_j,
     }
 
 

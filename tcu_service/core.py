@@ -727,8 +727,9 @@ class TcuController:
                 hold = self.config.handover_hold_margin * max(0.0, t_in - t_on)
                 clutch = {plan.on_shaft: t_on,
                           plan.off_shaft: max((1.0 - ratio) * self._clamp_at_handover, hold)}
-                positions = {k: self._position(v) for k, v in clutch.items()}
-                positions[plan.on_shaft] = self._position(t_on / self._flare.mu.k)
+                # the on-coming position is for the torque over the clutches' μ scale (1 without a flare)
+                positions = {plan.on_shaft: self._position(t_on / self._flare.mu.k),
+                             plan.off_shaft: self._position(clutch[plan.off_shaft])}
                 self._slip_ref = self._slip(inputs, plan.to_gear)
                 self._torque_ref = self._torque_est
                 self._torque_est_hist.append(self._torque_est)

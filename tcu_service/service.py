@@ -82,7 +82,8 @@ class ServiceStats:
 RX_TIMESTAMP_WINDOW_S = 0.020
 
 
-#: the start-up drain stops after this long even if frames keep coming (a flooded bus)
+#: the start-up drain stops after this long even if frames keep coming (a flooded bus); the
+#: service passes one TCU cycle (the DBC's GenMsgCycleTime of its frames), this is the default
 DRAIN_BUDGET_S = 0.010
 
 
@@ -416,7 +417,7 @@ async def run_service(interface: str | None, channel: str | None, *, controller:
         # reception starts with the communication: drop the start-up backlog, then the Notifier
         # (created only now, so that its thread on a virtual bus cannot queue backlog frames)
         try:
-            stats.rx_discarded_at_start = drain_backlog(bus)
+            stats.rx_discarded_at_start = drain_backlog(bus, period_s)
         except (can.CanError, OSError) as exc:
             fail(f"CAN bus failed while receiving: {exc}")
         receiver = _Receiver(loop, t0, deliver, lambda exc: fail(f"CAN bus failed while receiving: {exc}"))
