@@ -197,9 +197,9 @@ def test_udp_upshift_tcu_never_commands_neutral_under_a_driving_car(upshift_udp)
     """The car drives in 1st from the emulator's first millisecond; no TCU command may take the
     gear out before the shift (trace column ``shaft1_gear`` stays 1 until the shift starts).
 
-    Fails today: while it waits for valid inputs the TCU sends TCU_GearCmd N/N (E2E-valid); the
-    emulator's TSS obeys it at its start, the car drops out of 1st and the engine flares before
-    the shift, which then spoils every shift KPI."""
+    The defect it guards against: a TCU that sends TCU_GearCmd N/N (E2E-valid) while it waits for
+    valid inputs; the emulator's TSS obeys it at its start, the car drops out of 1st and the
+    engine flares before the shift, which then spoils every shift KPI."""
     from tcu_bench.kpis import read_trace_csv
 
     tr = read_trace_csv(Path(upshift_udp["out"]) / "trace.csv")
@@ -284,12 +284,15 @@ def test_udp_upshift_with_proposed_startup_fix_matches_simulated_time(tmp_path, 
 # --------------------------------------------------------------------------------- start order
 @pytest.mark.netns
 def test_udp_emulator_first_falls_back_then_normal_operation(tmp_path):
-    """Emulator first: its MCU/CAS fall back until the TCU's commands are valid (~3.5 s later, the
-    TCU's start-up time); then the fallbacks end and the car is under TCU control (no SAFE_STATE
-    while the emulator runs). (The TCU's very first TCU_Status is already valid here: it opens its
-    bus before building the controller, so the socket buffer already holds emulator frames.)"""
+    """Emulator first: its MCU/CAS fall back until the TCU's commands are valid (the TCU is
+    launched gap_s after the emulator's first frame, and then needs its own start-up time); then
+    the fallbacks end and the car is under TCU control (no SAFE_STATE while the emulator runs).
+    The gap is explicit so the order does not rest on how slow the TCU's start-up happens to be
+    on this host. (The TCU's very first TCU_Status is already valid here: it opens its bus before
+    building the controller, so the socket buffer already holds emulator frames.)"""
     _need_netns()
-    s = run_twoproc(tmp_path, "--order", "emulator-first", "--duration", "11", "--logger")
+    gap_s = 1.0
+    s = run_twoproc(tmp_path, "--order", "emulator-first", "--gap", str(gap_s), "--duration", "11", "--logger")
     assert s["logger_counts"]["0x130"] > 100, "the TCU never ran (start-up > 10 s?): " + describe(s)
     emu = proc_of(s, "emulator")
     assert emu["returncode"] == 0 and emu["ended_by"] == "self", describe(s)
@@ -301,7 +304,7 @@ def test_udp_emulator_first_falls_back_then_normal_operation(tmp_path):
     tr = read_trace_csv(Path(s["out"]) / "trace.csv")
     assert tr["cas_fallback"][-1] == 0 and tr["mcu_fallback"][-1] == 0, "fallback still active at the end"
     tl = s["status_timeline"]
-    assert tl and tl[0]["t_s"] > 1.0, describe(s)  # the TCU came later
+    assert tl and tl[0]["t_s"] > gap_s, describe(s)  # the TCU came later
     assert not any(e["phase"] == "SAFE_STATE" for e in phases(s, 0, 10.9)), describe(s)
     assert phase_at(s, 10.9)["fault_rx_timeout"] == 0, describe(s)
 
