@@ -420,3 +420,25 @@ def test_first_dtc_events_do_no_start_up_work_inside_a_tick(monkeypatch, tmp_pat
         assert any(r.status & 0x01 for r in hook.memory.records.values())  # some DTC did fail
     finally:
         hook.close()
+
+
+def test_hook_uses_the_node_codec_without_loading_the_dbc_again(tmp_path, monkeypatch) -> None:
+    """Given the node's codec the hook takes its ISO-TP IDs and DTC trigger frames from it (one DBC
+    load at start-up), and they are the ones it finds on its own."""
+    import io
+
+    import hevcan.codec as codec_mod
+    from hevcan.codec import CanCodec
+
+    own = DiagHook(tmp_path / "a.json", log=io.StringIO())
+    codec = CanCodec()
+
+    def no_load(*a, **kw):
+        raise AssertionError("the DBC was loaded again")
+
+    monkeypatch.setattr(codec_mod, "load_database", no_load)
+    shared = DiagHook(tmp_path / "b.json", log=io.StringIO(), codec=codec)
+    assert shared.isotp_config == own.isotp_config
+    assert shared._trigger_ids == own._trigger_ids and shared._trigger_ids
+    with pytest.raises(AssertionError, match="loaded again"):
+        DiagHook(tmp_path / "c.json", log=io.StringIO())

@@ -34,6 +34,7 @@ from typing import Any, TextIO
 
 import can
 
+from hevcan.codec import CanCodec
 from hevcan.diag import ids
 from hevcan.diag.transport import P2_SERVER_S, AsyncIsoTp, IsoTpConfig
 from hevcan.supervision import FrameVerdict
@@ -312,6 +313,8 @@ class DiagHook:
     serial, part_number : identification.
     isotp : ISO-TP configuration (IDs from the DBC by default).
     design_files : name → path of the loaded design files (their SHA-256 is in DID 0xFD03).
+    codec : the node's :class:`~hevcan.codec.CanCodec`, for the ISO-TP IDs and the DTC trigger frames
+        (``None``: the packaged DBC is loaded once here).
     log : where the one-line store messages go (stderr).
     writer : a :class:`~tcu_service.diag.store.StoreWriter` (tests inject a slow one).
     """
@@ -320,11 +323,13 @@ class DiagHook:
                  serial: str = "HDT-TCU-000001", part_number: str = "HEVDCT-TCU-01",
                  isotp: IsoTpConfig | None = None, design_files: Mapping[str, str | Path] | None = None,
                  log: TextIO | None = None, writer: store_mod.StoreWriter | None = None,
-                 write: Callable[[Path, bytes], None] = store_mod.write_atomic) -> None:
+                 write: Callable[[Path, bytes], None] = store_mod.write_atomic,
+                 codec: CanCodec | None = None) -> None:
         self.log = log if log is not None else sys.stderr
         self.store_path = Path(store_path) if store_path is not None else store_mod.default_store_path()
-        self.isotp_config = isotp or IsoTpConfig.from_dbc()
-        self._trigger_ids = _trigger_frame_ids()
+        codec = codec or CanCodec()  # one DBC load at start-up, never in a tick
+        self.isotp_config = isotp or IsoTpConfig.from_dbc(codec)
+        self._trigger_ids = _trigger_frame_ids(codec)
         self.memory = FaultMemory()
         self.security_attempts = 0
         self.vin_configured = vin
@@ -676,9 +681,6 @@ class DiagHook:
         self.writer.close()
 
 
-def _trigger_frame_ids() -> dict[str, int]:
-    """Frame ID of every DTC's triggering message, from one DBC load (at start-up, never in a tick)."""
-    from hevcan.codec import CanCodec
-
-    codec = CanCodec()
+def _trigger_frame_ids(codec: CanCodec) -> dict[str, int]:
+    """Frame ID of every DTC's triggering message."""
     return {d.trigger: codec.spec(d.trigger).frame_id for d in ids.DTCS if d.trigger and d.trigger != "*"}

@@ -90,19 +90,22 @@ def run(args: argparse.Namespace) -> int:
 
     node = None
     if config.diagnostics:
+        from hevcan.codec import CanCodec
         from tcu_service.control.designfile import DesignFileError
         from tcu_service.diag.hook import DiagHook
         from tcu_service.node import TcuNode
 
+        codec = CanCodec()  # the node and its diagnostics share one DBC load
         try:
             if config.diag_secret:
-                hook = DiagHook(config.dtc_store, vin=config.vin or "", secret=config.diag_secret.encode("utf-8"))
+                hook = DiagHook(config.dtc_store, vin=config.vin or "", secret=config.diag_secret.encode("utf-8"),
+                                codec=codec)
             else:
-                hook = DiagHook(config.dtc_store, vin=config.vin or "")
+                hook = DiagHook(config.dtc_store, vin=config.vin or "", codec=codec)
         except OSError as exc:
             raise UsageError(f"cannot use the diagnostic store: {exc}; choose another --dtc-store") from None
         try:
-            node = TcuNode(controller=config.controller, ff_error=config.ff_error, diag=hook)
+            node = TcuNode(codec, controller=config.controller, ff_error=config.ff_error, diag=hook)
         except DesignFileError as exc:  # missing or stale design files: the message names the fix
             raise UsageError(str(exc)) from None
     return asyncio.run(run_configured(config, node=node))
