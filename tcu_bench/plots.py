@@ -93,6 +93,14 @@ def _fmt(v) -> str:
     return "—" if v is None else f"{v:.3g}"
 
 
+def _title(ax, text: str) -> None:
+    """Panel title at the top edge of the axes (``y=1``, matplotlib's default place). Giving ``y``
+    turns off matplotlib's automatic title placement, which measures every tick label of the axes
+    at each draw to move a title clear of top-edge decorations; these panels have none (the same
+    pixels either way), and the search costs about 5 % of the shift figure's time."""
+    ax.set_title(text, y=1.0)
+
+
 def _plot(ax, t, y, *args, **kw):
     if y is not None:
         ax.plot(t, y, *args, **kw)
@@ -119,7 +127,7 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     _plot(a, tm, g("clutch2_position_mm"), "C1-", label="clutch 2")
     _plot(a, tm, g("clutch2_position_cmd_mm"), "C1--", lw=0.9, label="clutch 2 cmd")
     a.set_ylabel("position [mm]")
-    a.set_title("(a) clutch actuator positions")
+    _title(a, "(a) clutch actuator positions")
 
     _plot(b, tm, g("engine_torque_nm"), "C3-", label="engine")
     _plot(b, tm, g("motor_torque_nm"), "C2-", label="motor")
@@ -127,24 +135,24 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
     _plot(b, tm, g("clutch1_torque_nm"), "C0-", label="clutch 1")
     _plot(b, tm, g("clutch2_torque_nm"), "C1-", label="clutch 2")
     b.set_ylabel("torque [N·m]")
-    b.set_title("(b) torques")
+    _title(b, "(b) torques")
 
     _plot(c, tm, g("engine_speed_rad_s"), "C3-", label="engine")
     _plot(c, tm, g("input_shaft1_speed_rad_s"), "C0-", label="input shaft 1")
     _plot(c, tm, g("input_shaft2_speed_rad_s"), "C1-", label="input shaft 2")
     c.set_ylabel("speed [rad/s]")
-    c.set_title("(c) angular speeds")
+    _title(c, "(c) angular speeds")
 
     _plot(d, tm, g(f"slip{on}_rad_s"), "C1-", label=f"slip clutch {on}")
     _plot(d, tm, g("slip_ref_rad_s"), "k--", lw=1.0, label="reference")
     d.set_ylabel("slip [rad/s]")
-    d.set_title("(d) on-coming clutch slip")
+    _title(d, "(d) on-coming clutch slip")
 
     _plot(e, tm, g("output_torque_nm"), "C0-", label="actual (plant)")
     _plot(e, tm, g("output_torque_ref_nm"), "k--", lw=1.0, label="reference")
     _plot(e, tm, g("output_torque_est_nm"), "C2-.", lw=0.9, label="observer")
     e.set_ylabel("torque [N·m]")
-    e.set_title("(e) output-shaft torque")
+    _title(e, "(e) output-shaft torque")
 
     accel = _arr(trace, "vehicle_accel_m_s2")
     if accel is not None and len(t) > 16:
@@ -152,19 +160,19 @@ def plot_shift(trace: Mapping[str, Any], kpis: Mapping[str, Any] | None, path: s
         f.axhline(5.0, color="r", lw=0.6, ls="--")
         f.axhline(-5.0, color="r", lw=0.6, ls="--", label="±5 m/s³")
     f.set_ylabel("jerk [m/s³]")
-    f.set_title("(f) vehicle jerk")
+    _title(f, "(f) vehicle jerk")
 
     # the paper's Figs 8–9: how much of each command is feed-forward and how much feedback
     _plot(gc, tm, g("clutch_on_torque_cmd_nm"), "k-", lw=1.0, label="command")
     _plot(gc, tm, g("clutch_on_torque_ff_nm"), "C0--", label="feed-forward")
     _plot(gc, tm, g("clutch_on_torque_fb_nm"), "C3-", label="feedback")
     gc.set_ylabel("torque [N·m]")
-    gc.set_title("(g) on-coming clutch torque command: FF / FB")
+    _title(gc, "(g) on-coming clutch torque command: FF / FB")
     _plot(gm, tm, g("motor_torque_cmd_nm"), "k-", lw=1.0, label="command")
     _plot(gm, tm, g("motor_torque_ff_nm"), "C0--", label="feed-forward")
     _plot(gm, tm, g("motor_torque_fb_nm"), "C3-", label="feedback")
     gm.set_ylabel("torque [N·m]")
-    gm.set_title("(h) motor torque command: FF / FB")
+    _title(gm, "(h) motor torque command: FF / FB")
 
     # fixed legend corners and margins: loc="best" and tight_layout cost more than the rest of the
     # figure (both search over every drawn point / text extent)
@@ -237,10 +245,10 @@ def plot_compare(
                     f" (2nd half {_fmt(rms2)} %)",
                     transform=ax_to.transAxes, fontsize=7, ha="right", va="top",
                 )
-        ax_tq.set_title(f"{names.get(ctrl, ctrl)}: (a) torques")
-        ax_slip.set_title("(b) on-coming clutch slip")
-        ax_to.set_title("(c) output-shaft torque")
-        ax_c2.set_title("(d) on-coming clutch torque command")
+        _title(ax_tq, f"{names.get(ctrl, ctrl)}: (a) torques")
+        _title(ax_slip, "(b) on-coming clutch slip")
+        _title(ax_to, "(c) output-shaft torque")
+        _title(ax_c2, "(d) on-coming clutch torque command")
         ax_tq.set_ylabel("N·m")
         ax_slip.set_ylabel("rad/s")
         ax_to.set_ylabel("N·m")
