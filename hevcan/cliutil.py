@@ -25,6 +25,7 @@ while they load is already handled).
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import os
 import signal
@@ -194,7 +195,24 @@ def run_main(prog: str, main: Callable[[Sequence[str] | None], int], argv: Seque
     ``CliError`` → its code; ``bus_errors`` (e.g. :class:`hevcan.errors.BusOpenError`) → 3;
     ``KeyboardInterrupt`` → 130; ``BrokenPipeError`` on stdout → 141. ``SystemExit`` (argparse)
     passes through; anything else is a bug and keeps its traceback.
+
+    With ``argv=None`` the command line is the process's own (a console script), and the process
+    exits next: the objects left are then frozen (:func:`gc.freeze`), so that the interpreter's
+    final full collection does not traverse everything the command made only for the OS to free
+    the memory anyway (``tcu-bench simulate``: ≈ 0.4 s of its ≈ 3 s). Every output is written
+    and closed by then; ``atexit`` handlers and reference-count deallocation still run, only the
+    finalizers of objects in unreachable cycles are skipped. In-process callers pass ``argv``
+    and keep their collector as it was.
     """
+    try:
+        return _run_main(prog, main, argv, bus_errors)
+    finally:
+        if argv is None:
+            gc.freeze()
+
+
+def _run_main(prog: str, main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None,
+              bus_errors: tuple[type[BaseException], ...]) -> int:
     try:
         return int(main(argv))
     except CliError as exc:

@@ -196,3 +196,31 @@ def test_python_m_is_the_console_script(module, script) -> None:
     b = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
     assert a.returncode == b.returncode == 0
     assert a.stdout == b.stdout
+
+
+def test_console_run_freezes_what_is_left_in_process_runs_do_not() -> None:
+    """A console command (``argv=None``) leaves its objects frozen, so the interpreter's final
+    collection skips them, on success and on a one-line error; a caller passing ``argv`` keeps its
+    collector as it was."""
+    import gc
+
+    from hevcan.cliutil import UsageError, run_main
+
+    before = gc.get_freeze_count()
+    assert run_main("x", lambda a: 0, []) == 0
+    assert gc.get_freeze_count() == before
+
+    def bad(a):
+        raise UsageError("impossible value")
+
+    code = ("import gc, sys; from hevcan.cliutil import UsageError, run_main\n"
+            "def bad(a):\n    raise UsageError('impossible value')\n"
+            "f = sys.argv[1] == 'ok'\n"
+            "rc = run_main('x', (lambda a: 0) if f else bad, None)\n"
+            "print(rc, gc.get_freeze_count() > 0)\n")
+    ok = subprocess.run([sys.executable, "-c", code, "ok"], capture_output=True, text=True, timeout=60)
+    err = subprocess.run([sys.executable, "-c", code, "bad"], capture_output=True, text=True, timeout=60)
+    assert ok.stdout.split() == ["0", "True"], ok.stderr
+    assert err.stdout.split() == [str(EXIT_USAGE), "True"], err.stderr
+    assert err.stderr.strip() == "x: error: impossible value"
+    assert run_main("x", bad, []) == EXIT_USAGE and gc.get_freeze_count() == before
