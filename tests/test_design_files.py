@@ -32,6 +32,15 @@ from tcu_service.core import TcuController
 
 SHIPPED = package_design_dir()
 
+# A fresh design is compared with the shipped one to this relative tolerance, not bit for bit:
+# numpy's OpenBLAS picks its kernels by CPU (AVX2 or AVX-512), and their different summation order
+# moves the entries by up to 1.7e-8 relative (the 5->6 slipping observer's pole placement, the worst
+# conditioned) and the discretised matrices in their last bit. What makes a design stale, the
+# calibration or the plant model, is compared exactly through its hash; a change of the synthesis
+# itself moves the entries by far more than this.
+DESIGN_RTOL = 1e-6
+DESIGN_ATOL = 1e-12
+
 
 @pytest.fixture(scope="module")
 def regenerated(tmp_path_factory) -> Path:
@@ -58,10 +67,11 @@ def test_shipped_design_files_match_a_fresh_design(regenerated: Path, pair) -> N
     assert set(shipped.params) == set(fresh.params), hint
     for key, a in fresh.arrays.items():
         assert shipped.arrays[key].shape == a.shape, f"{key}: {hint}"
-        np.testing.assert_allclose(shipped.arrays[key], a, rtol=1e-9, atol=1e-12, err_msg=f"{key}: {hint}")
+        np.testing.assert_allclose(shipped.arrays[key], a, rtol=DESIGN_RTOL, atol=DESIGN_ATOL,
+                                   err_msg=f"{key}: {hint}")
     for key, v in fresh.params.items():
         if isinstance(v, float):
-            assert shipped.params[key] == pytest.approx(v, rel=1e-9, abs=1e-12), f"{key}: {hint}"
+            assert shipped.params[key] == pytest.approx(v, rel=DESIGN_RTOL, abs=DESIGN_ATOL), f"{key}: {hint}"
         else:
             assert shipped.params[key] == v, f"{key}: {hint}"
 
@@ -116,7 +126,19 @@ def test_loaded_observer_equals_a_freshly_designed_one() -> None:
     assert set(loaded.modes) == set(fresh.modes) == {None, 3, 4}
     for key, m in fresh.modes.items():
         for name in ("Ad", "Bd", "C", "L"):
-            np.testing.assert_array_equal(getattr(loaded.modes[key], name), getattr(m, name))
+            np.testing.assert_allclose(getattr(loaded.modes[key], name), getattr(m, name),
+                                       rtol=DESIGN_RTOL, atol=DESIGN_ATOL)
+
+
+def test_the_tolerance_still_sees_a_small_design_change() -> None:
+    """The comparison's tolerance is far below what a real change of a design input makes: the
+    observer poles moved by 0.1 % move the loaded gains by more than it."""
+    from tcu_design.observer import OBSERVER_POLES_RAD_S
+
+    loaded = OutputTorqueObserver.from_design(load_design(3, 4))
+    moved = design_observer(NOMINAL, 0.01, 3, 4, poles_rad_s=tuple(p * 1.001 for p in OBSERVER_POLES_RAD_S))
+    with pytest.raises(AssertionError):
+        np.testing.assert_allclose(loaded.modes[None].L, moved.modes[None].L, rtol=DESIGN_RTOL, atol=DESIGN_ATOL)
 
 
 def test_new_named_entries_are_carried_and_ignored_by_old_readers(tmp_path: Path) -> None:
