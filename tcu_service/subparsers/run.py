@@ -91,17 +91,15 @@ def run(args: argparse.Namespace) -> int:
     node = None
     if config.diagnostics:
         from hevcan.codec import CanCodec
+        from hevcan.diag.ids import DEFAULT_SECRET
         from tcu_service.control.designfile import DesignFileError
         from tcu_service.diag.hook import DiagHook
         from tcu_service.node import TcuNode
 
         codec = CanCodec()  # the node and its diagnostics share one DBC load
         try:
-            if config.diag_secret:
-                hook = DiagHook(config.dtc_store, vin=config.vin or "", secret=config.diag_secret.encode("utf-8"),
-                                codec=codec)
-            else:
-                hook = DiagHook(config.dtc_store, vin=config.vin or "", codec=codec)
+            secret = config.diag_secret.encode("utf-8") if config.diag_secret else DEFAULT_SECRET
+            hook = DiagHook(config.dtc_store, vin=config.vin or "", secret=secret, codec=codec)
         except OSError as exc:
             raise UsageError(f"cannot use the diagnostic store: {exc}; choose another --dtc-store") from None
         try:
